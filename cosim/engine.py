@@ -1,0 +1,138 @@
+"""The direct Python engine: the scenario's robot and controller stepped in-process.
+
+It follows the master's semantics (ARCHITECTURE.md) with the same Python objects the
+FMUs wrap, so that it is the reference the FMU co-simulation is checked against:
+
+    for n = 0 … N (t_n = n·h, h the base step):
+        ξ(t_n)  ← robot outputs                                  (plant first)
+        w(t_n)  ← scenario disturbances
+        if t_n is a controller communication point:
+            τ ← controller.evaluate(t_n, ξ(t_n))                 (direct feedthrough)
+        robot inputs ← τ, w;  observers record the row at t_n
+        robot.do_step(h)                                         (inputs held over [t_n, t_n+1))
+
+Between its communication points the controller's outputs are held, as an FMU's are.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cosim.scenario import ControllerSpec, ReferenceSpec, Scenario
+from fmu_controller.base import Controller, ControllerOutput
+from fmu_controller.config import DFLConfig, MHHinfConfig
+from fmu_controller.dfl import DFLController
+from fmu_controller.mh_hinf import MovingHorizonHinf
+from fmu_controller.reference import EightReference, FlatReference
+from plant_models.parameters import RobotParameters
+from plant_models.robot import Robot
+
+#: An observer receives each recorded row, in the order of ``cosim.results.COLUMNS``.
+Observer = Callable[[Sequence[float]], None]
+
+
+def make_reference(spec: ReferenceSpec, model: RobotParameters) -> FlatReference:
+    """The flat reference of a scenario; u_d is computed with the controller's ``model``."""
+    if spec.kind == "eight":
+        return EightReference(model, **spec.params)
+    raise ValueError(f"unknown reference kind {spec.kind!r}")
+
+
+def make_controller(spec: ControllerSpec, reference: FlatReference) -> Controller:
+    """The controller object of a scenario (the same one its FMU wraps)."""
+    if isinstance(spec.config, MHHinfConfig):
+        return MovingHorizonHinf(spec.config, reference, spec.model)
+    if isinstance(spec.config, DFLConfig):
+        return DFLController(spec.config, reference, spec.model)
+    raise TypeError(f"unknown controller configuration {type(spec.config).__name__}")
+
+
+def initial_state(scenario: Scenario, reference: FlatReference) -> np.ndarray:
+    """ξ(0), (5,): ξ_d(0) + ξ_e(0) in "error" mode, or the given state in "absolute" mode."""
+    value = np.asarray(scenario.plant.initial.value, dtype=float)
+    if scenario.plant.initial.mode == "error":
+        return reference.at(0.0)[0] + value
+    return value
+
+
+@dataclass
+class RunStatistics:
+    """Counts and timings the engine collects beside the recorded rows.
+
+    Attributes:
+        lmi_solves: LMI solves over the run.  iterations: solver iterations over the run.
+        controller_time: wall time in ``controller.evaluate`` [s].
+        plant_time: wall time in the robot's integration [s].
+        wall_time: wall time of the whole loop [s].
+        solve_times: wall time of the LMI solves at each sampling instant [s].
+    """
+
+    lmi_solves: int = 0
+    iterations: int = 0
+    controller_time: float = 0.0
+    plant_time: float = 0.0
+    wall_time: float = 0.0
+    solve_times: list[float] = field(default_factory=list)
+
+
+def record(t: float, robot: Robot, xi_meas: np.ndarray, out: ControllerOutput) -> list[float]:
+    """One row in the order of ``cosim.results.COLUMNS``."""
+    return [
+        t, *robot.xi, *robot.tau_cmd, *robot.w, *robot.tau_applied,
+        *xi_meas, *out.tau, out.gamma, out.eps, out.lyapunov_ratio, *out.xi_d,
+        out.status, out.solve_time,
+    ]
+
+
+def run_python(
+    scenario: Scenario,
+    observers: Sequence[Observer] = (),
+    progress: Callable[[float], None] | None = None,
+) -> RunStatistics:
+    """Run ``scenario`` in-process; every row goes to each observer. Returns the statistics.
+
+    ``progress`` (optional) is called with the fraction done, about a hundred times.
+    """
+    h = scenario.step
+    n_steps = int(round(scenario.stop_time / h))
+    ctrl_every = int(round(scenario.controller.step / h))
+    reference = make_reference(scenario.reference, scenario.controller.model)
+    controller = make_controller(scenario.controller, reference)
+    robot = Robot(scenario.plant.robot, initial_state(scenario, reference), scenario.plant.integration_step)
+    stats = RunStatistics()
+    out: ControllerOutput | None = None
+    xi_meas = robot.xi.copy()
+    report_every = max(1, n_steps // 100)
+    start = time.perf_counter()
+    for n in range(n_steps + 1):
+        t = n * h
+        w = scenario.disturbance(t)
+        if n % ctrl_every == 0:
+            xi_meas = robot.xi.copy()
+            c0 = time.perf_counter()
+            out = controller.evaluate(t, xi_meas)
+            stats.controller_time += time.perf_counter() - c0
+            if out.solves:
+                stats.lmi_solves += out.solves
+                stats.iterations += out.iterations
+                stats.solve_times.append(out.solve_time)
+        assert out is not None
+        robot.set_inputs(out.tau, w)
+        row = record(t, robot, xi_meas, out)
+        for observer in observers:
+            observer(row)
+        if n < n_steps:
+            p0 = time.perf_counter()
+            robot.do_step(h)
+            stats.plant_time += time.perf_counter() - p0
+        if progress is not None and n % report_every == 0:
+            progress(n / n_steps)
+    stats.wall_time = time.perf_counter() - start
+    if not math.isfinite(stats.wall_time):  # pragma: no cover - defensive
+        stats.wall_time = 0.0
+    return stats

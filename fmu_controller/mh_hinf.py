@@ -1,0 +1,227 @@
+"""Algorithm 1 of Section III-C: the moving-horizon H∞ tracking controller.
+
+At each sampling instant t_k = k·Ts the controller solves the LMI problem (31)
+(S2 at k = 0 without (12e), S3 afterwards), relaxing ε to the least feasible value
+when ε = 0 is infeasible, checks (32), and updates K_k = Y Q⁻¹, P_k = Q⁻¹ and p_k
+by (14) (S4). At every communication point it applies (16),
+u = K_k (ξ − ξ_d) + u_d, to the newest measurement (S5), and never commands more
+than ``tau_max``: a torque beyond it is clipped and the ``status`` says so.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from fmu_controller.base import ControllerOutput, Status
+from fmu_controller.config import MHHinfConfig
+from fmu_controller.linearisation import ErrorModel, state_matrix
+from fmu_controller.lmi import HinfLMI, LMIData, LMISolution
+from fmu_controller.reference import FlatReference, wrap_angle
+from plant_models.parameters import RobotParameters
+
+#: Lower bound on u_jk,max of (13) [N·m], so that (12d) stays meaningful where u_d
+#: comes within this of the limit (the reference is then flagged as infeasible).
+U_MAX_FLOOR = 1e-3
+
+#: Two times closer than this fraction of Ts are the same instant.
+_TIME_TOL = 1e-9
+
+
+def tracking_error(xi: np.ndarray, xi_d: np.ndarray) -> np.ndarray:
+    """x_e = ξ − ξ_d of (6), (5,), with the heading error wrapped to (−π, π]."""
+    x_e = np.asarray(xi, dtype=float) - xi_d
+    x_e[2] = wrap_angle(x_e[2])
+    return x_e
+
+
+@dataclass(frozen=True)
+class SampleRecord:
+    """What Algorithm 1 decided at one sampling instant (for logs and tests).
+
+    Attributes:
+        k: sampling index.  t: t_k [s].  x_e: (5,) error at t_k.
+        u_max: (2,) u_jk,max of (13) [N·m].  eps: ε used [-].
+        solutions: every LMI solution computed at t_k, in order.
+        accepted: the solution used, or None if the gain was kept.
+        data: the LMI data of the accepted solution, or None.
+        status: bits of :class:`Status` decided at t_k.
+    """
+
+    k: int
+    t: float
+    x_e: np.ndarray
+    u_max: np.ndarray
+    eps: float
+    solutions: tuple[LMISolution, ...]
+    accepted: LMISolution | None
+    data: LMIData | None
+    status: int
+
+
+class MovingHorizonHinf:
+    """The controller of Algorithm 1 (S1–S5), without any FMI.
+
+    Args:
+        config: tuning of (31) and Algorithm 1.
+        reference: the flat reference ξ_d(t), u_d(t) of (33).
+        model: the robot parameters of the prediction model (8).
+
+    Call :meth:`evaluate` at communication points that include every sampling
+    instant k·Ts; it solves (31) once per instant (a repeated call at the same
+    instant reuses the result) and applies (16) in between.
+    """
+
+    def __init__(self, config: MHHinfConfig, reference: FlatReference, model: RobotParameters) -> None:
+        self.config = config
+        self.reference = reference
+        self.model = model
+        self.lmi = HinfLMI(
+            ErrorModel.from_parameters(model, config.c_weights),
+            config.r_c, config.q1, config.q2, config.lmi_margin, config.check_tol,
+        )
+        self.reset()
+
+    # -- state ---------------------------------------------------------------
+    def reset(self) -> None:
+        """S1: back to the start, before the first sampling instant."""
+        self.k = 0  # index of the next sampling instant
+        self.last_t = -math.inf
+        self.K = np.zeros((2, 5))
+        self.P: np.ndarray | None = None  # P_{k-1} after the update, P_k
+        self.p = 0.0  # p_k of (14)
+        self.p0 = 0.0
+        self.gamma = math.nan
+        self.eps = 0.0
+        self.sample_status = int(Status.OK)
+        self.have_gain = False
+        self.records: list[SampleRecord] = []
+
+    def get_state(self) -> dict[str, object]:
+        """Everything the next call depends on, as plain Python values."""
+        return {
+            "k": self.k, "last_t": self.last_t, "K": self.K.tolist(),
+            "P": None if self.P is None else self.P.tolist(), "p": self.p, "p0": self.p0,
+            "gamma": self.gamma, "eps": self.eps, "sample_status": self.sample_status,
+            "have_gain": self.have_gain,
+        }
+
+    def set_state(self, state: dict[str, object]) -> None:
+        """Restore a state from :meth:`get_state`."""
+        self.k = int(state["k"])  # type: ignore[arg-type]
+        self.last_t = float(state["last_t"])  # type: ignore[arg-type]
+        self.K = np.array(state["K"], dtype=float)
+        self.P = None if state["P"] is None else np.array(state["P"], dtype=float)
+        self.p = float(state["p"])  # type: ignore[arg-type]
+        self.p0 = float(state["p0"])  # type: ignore[arg-type]
+        self.gamma = float(state["gamma"])  # type: ignore[arg-type]
+        self.eps = float(state["eps"])  # type: ignore[arg-type]
+        self.sample_status = int(state["sample_status"])  # type: ignore[arg-type]
+        self.have_gain = bool(state["have_gain"])
+        self.records = []
+
+    # -- timing --------------------------------------------------------------
+    def next_sample_time(self) -> float:
+        """t_k of the next sampling instant [s]."""
+        return self.k * self.config.Ts
+
+    def _is_sampling_instant(self, t: float) -> bool:
+        t_k = self.next_sample_time()
+        tol = _TIME_TOL * max(1.0, abs(t_k))
+        if t > t_k + tol:
+            raise ValueError(f"sampling instant t_{self.k} = {t_k:g} s was skipped (now t = {t:g} s)")
+        return abs(t - t_k) <= tol
+
+    # -- Algorithm 1 -----------------------------------------------------------
+    def u_max(self, t_k: float) -> np.ndarray:
+        """u_jk,max of (13): min over [t_k, t_k + Ts] of tau_max − |u_d,j(t)|, (2,) [N·m]."""
+        grid = t_k + np.linspace(0.0, self.config.Ts, self.config.umax_grid)
+        u_d = self.reference.sample(grid).u_d
+        return self.config.tau_max - np.abs(u_d).max(axis=0)
+
+    def _solve(self, A: np.ndarray, x_e: np.ndarray, u_max: np.ndarray, dissipation: float | None):
+        """S2/S3: (31) with ε = 0; if infeasible, with the least feasible ε > 0."""
+        r_c = self.config.r_c
+        data = LMIData(A, x_e, u_max, dissipation, r_c)
+        sol = self.lmi.solve(data)
+        solutions = [sol]
+        eps = 0.0
+        if sol.status == "infeasible":
+            least = self.lmi.solve(LMIData(A, x_e, u_max, dissipation, None))
+            solutions.append(least)
+            if least.ok:
+                eps = max(0.0, least.r * (1.0 + self.config.eps_margin) / r_c - 1.0)
+                data = LMIData(A, x_e, u_max, dissipation, r_c * (1.0 + eps))
+                sol = self.lmi.solve(data)
+                solutions.append(sol)
+        accepted = sol if sol.ok and not self.lmi.check_solution(data, sol) else None
+        return accepted, data, eps, solutions
+
+    def _sample(self, t: float, xi: np.ndarray, xi_d: np.ndarray, u_d: np.ndarray) -> tuple[float, int, int]:
+        x_e = tracking_error(xi, xi_d)
+        u_max = self.u_max(t)
+        status = Status.OK
+        if np.any(u_max < U_MAX_FLOOR):
+            status |= Status.CHECK_FAILED  # the reference itself leaves no room
+        u_max = np.maximum(u_max, U_MAX_FLOOR)
+        A = state_matrix(xi_d)
+        first = self.P is None
+        dissipation = None if first else self.p0 - self.p + float(x_e @ self.P @ x_e)  # (12e)
+        accepted, data, eps, solutions = self._solve(A, x_e, u_max, dissipation)
+        if accepted is not None:
+            Q_inv = np.linalg.inv(accepted.Q)
+            self.K = accepted.Y @ Q_inv  # K_k = Y_k Q_k⁻¹
+            if first:  # S2: P_0 = Q_0⁻¹, p_0 = x_eᵀ P_0 x_e
+                self.p0 = self.p = float(x_e @ Q_inv @ x_e)
+            else:  # S4, eq. (14)
+                self.p = self.p - (float(x_e @ self.P @ x_e) - float(x_e @ Q_inv @ x_e))
+            self.P = Q_inv
+            self.gamma = math.sqrt(accepted.g)
+            self.eps = eps
+            self.have_gain = True
+            if eps > 0.0:
+                status |= Status.RELAXED
+            u = self.K @ x_e + u_d
+            if np.any(np.abs(u) > self.config.tau_max):  # (32)
+                status |= Status.CHECK_FAILED
+        else:
+            status |= Status.SOLVER_FAILED  # keep K_{k-1} (or K = 0 before any solution)
+        self.sample_status = int(status)
+        self.records.append(
+            SampleRecord(self.k, t, x_e, u_max, eps, tuple(solutions), accepted,
+                         data if accepted is not None else None, int(status))
+        )
+        self.k += 1
+        return sum(s.solve_time for s in solutions), len(solutions), sum(s.iterations for s in solutions)
+
+    def evaluate(self, t: float, xi: np.ndarray) -> ControllerOutput:
+        """Torque at the communication point t [s] for the measurement ξ(t), (5,).
+
+        At a sampling instant this runs S2 or S3–S4 first; it then applies (16),
+        clipped to ±tau_max (S5).
+        """
+        xi = np.asarray(xi, dtype=float)
+        for name, value in zip(("x", "y", "phi", "v", "omega"), xi, strict=True):
+            if not math.isfinite(value):
+                raise ValueError(f"measurement {name} is not finite: {value!r}")
+        if t < self.last_t:
+            raise ValueError(f"time went backwards: {t:g} s after {self.last_t:g} s")
+        xi_d, u_d = self.reference.at(t)
+        solve_time, solves, iterations = 0.0, 0, 0
+        if self._is_sampling_instant(t):
+            solve_time, solves, iterations = self._sample(t, xi, xi_d, u_d)
+        self.last_t = t
+        x_e = tracking_error(xi, xi_d)
+        u = self.K @ x_e + u_d  # (16)
+        status = self.sample_status
+        tau_max = self.config.tau_max
+        if np.any(np.abs(u) > tau_max):
+            u = np.clip(u, -tau_max, tau_max)
+            status |= Status.LIMITED
+        ratio = math.nan if self.P is None else float(x_e @ self.P @ x_e) / self.config.r_c
+        return ControllerOutput(
+            tau=u, xi_d=xi_d, status=int(status), gamma=self.gamma, eps=self.eps,
+            lyapunov_ratio=ratio, solve_time=solve_time, solves=solves, iterations=iterations,
+        )
