@@ -16,7 +16,6 @@ Between its communication points the controller's outputs are held, as an FMU's 
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -99,8 +98,8 @@ def run_python(
     ``progress`` (optional) is called with the fraction done, about a hundred times.
     """
     h = scenario.step
-    n_steps = int(round(scenario.stop_time / h))
-    ctrl_every = int(round(scenario.controller.step / h))
+    n_steps = round(scenario.stop_time / h)
+    ctrl_every = round(scenario.controller.step / h)
     reference = make_reference(scenario.reference, scenario.controller.model)
     controller = make_controller(scenario.controller, reference)
     robot = Robot(scenario.plant.robot, initial_state(scenario, reference), scenario.plant.integration_step)
@@ -133,6 +132,4 @@ def run_python(
         if progress is not None and n % report_every == 0:
             progress(n / n_steps)
     stats.wall_time = time.perf_counter() - start
-    if not math.isfinite(stats.wall_time):  # pragma: no cover - defensive
-        stats.wall_time = 0.0
     return stats

@@ -46,24 +46,24 @@ def _peak(a: np.ndarray, b: np.ndarray) -> float:
     """max(|a|, |b|) over all rows; NaN if any entry is NaN, 0 for no rows."""
     if a.size == 0:
         return 0.0
-    return float(max(np.max(np.abs(a)), np.max(np.abs(b))))
+    return float(np.maximum(np.max(np.abs(a)), np.max(np.abs(b))))
 
 
 def tracking_errors(columns: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """Position error e_p [m] and wrapped heading error φ_e [rad], each an (n,) array."""
     e_x = _col(columns, "plant.x") - _col(columns, "controller.x_d")
     e_y = _col(columns, "plant.y") - _col(columns, "controller.y_d")
-    e_phi = np.asarray(wrap_angle(_col(columns, "plant.phi") - _col(columns, "controller.phi_d")), dtype=float)
-    return np.hypot(e_x, e_y), np.atleast_1d(e_phi)
+    d_phi = _col(columns, "plant.phi") - _col(columns, "controller.phi_d")
+    e_phi = np.atleast_1d(np.asarray(wrap_angle(d_phi), dtype=float))
+    return np.hypot(e_x, e_y), e_phi
 
 
 def _status_bits(columns: Mapping[str, np.ndarray]) -> np.ndarray:
     if "controller.status" not in columns:
         raise KeyError("metrics need the column 'controller.status'")
     raw = np.asarray(columns["controller.status"])
-    if raw.dtype.kind == "f":
-        if not np.all(np.isfinite(raw)) or not np.all(raw == np.round(raw)):
-            raise ValueError("controller.status must hold integers")
+    if raw.dtype.kind == "f" and not np.all(np.isfinite(raw) & (raw == np.round(raw))):
+        raise ValueError("controller.status must hold integers")
     return raw.astype(np.int64)
 
 
@@ -99,7 +99,7 @@ def compute_metrics(
     columns: Mapping[str, np.ndarray],
     windows: Sequence[tuple[str, float, float]],
     tau_max: float,
-    Ts: float | None,  # noqa: N803 - the paper's symbol
+    Ts: float | None,
 ) -> dict[str, object]:
     """Figures of merit of one run.
 
@@ -149,8 +149,9 @@ def compute_metrics(
     }
 
     if Ts is None:
-        metrics.update(sampling_instants=None, steps_relaxed=None, steps_check_failed=None,
-                       steps_solver_failed=None)
+        metrics.update(
+            sampling_instants=None, steps_relaxed=None, steps_check_failed=None, steps_solver_failed=None
+        )
     else:
         at_sample = np.abs(t - Ts * np.round(t / Ts)) <= TIME_TOL
         sampled = status[at_sample]
@@ -165,9 +166,21 @@ def compute_metrics(
 
 
 _KNOWN = {
-    "rows", "windows", "peak_tau_commanded", "peak_tau_applied", "torque_limit", "limit_held", "gamma",
-    "lyapunov_ratio_max", "sampling_instants", "steps_relaxed", "steps_check_failed",
-    "steps_solver_failed", "rows_limited", "rows_low_speed_guard", "solve_time",
+    "rows",
+    "windows",
+    "peak_tau_commanded",
+    "peak_tau_applied",
+    "torque_limit",
+    "limit_held",
+    "gamma",
+    "lyapunov_ratio_max",
+    "sampling_instants",
+    "steps_relaxed",
+    "steps_check_failed",
+    "steps_solver_failed",
+    "rows_limited",
+    "rows_low_speed_guard",
+    "solve_time",
 }
 
 
@@ -189,12 +202,26 @@ def format_summary(metrics: Mapping[str, object]) -> str:
     lines: list[str] = []
     windows = metrics.get("windows") or {}
     if windows:
-        head = ("window", "rms e_p [m]", "max e_p [m]", "rms e_phi [rad]", "gamma min", "gamma max", "gamma mean")
+        head = (
+            "window",
+            "rms e_p [m]",
+            "max e_p [m]",
+            "rms e_phi [rad]",
+            "gamma min",
+            "gamma max",
+            "gamma mean",
+        )
         lines.append(f"{head[0]:<14}" + "".join(f"{h:>16}" for h in head[1:]))
         for name, w in windows.items():  # type: ignore[union-attr]
             g = w.get("gamma") or {}
-            cells = (w.get("rms_position_error"), w.get("max_position_error"), w.get("rms_heading_error"),
-                     g.get("min"), g.get("max"), g.get("mean"))
+            cells = (
+                w.get("rms_position_error"),
+                w.get("max_position_error"),
+                w.get("rms_heading_error"),
+                g.get("min"),
+                g.get("max"),
+                g.get("mean"),
+            )
             lines.append(f"{name:<14}" + "".join(f"{_fmt(c):>16}" for c in cells))
         lines.append("")
 
@@ -209,11 +236,15 @@ def format_summary(metrics: Mapping[str, object]) -> str:
     row("gamma min / max", f"{_fmt(gamma.get('min'))} / {_fmt(gamma.get('max'))}")  # type: ignore[union-attr]
     row("max xi_e' P xi_e / r_c", metrics.get("lyapunov_ratio_max"))
     row("sampling instants", metrics.get("sampling_instants"))
-    row("steps relaxed / check failed", f"{_fmt(metrics.get('steps_relaxed'))} / "
-                                        f"{_fmt(metrics.get('steps_check_failed'))}")
+    row(
+        "steps relaxed / check failed",
+        f"{_fmt(metrics.get('steps_relaxed'))} / {_fmt(metrics.get('steps_check_failed'))}",
+    )
     row("steps solver failed", metrics.get("steps_solver_failed"))
-    row("rows limited / low-speed guard", f"{_fmt(metrics.get('rows_limited'))} / "
-                                          f"{_fmt(metrics.get('rows_low_speed_guard'))}")
+    row(
+        "rows limited / low-speed guard",
+        f"{_fmt(metrics.get('rows_limited'))} / {_fmt(metrics.get('rows_low_speed_guard'))}",
+    )
     st = metrics.get("solve_time")
     if isinstance(st, Mapping):
         row("solve time median / p95 [s]", f"{_fmt(st.get('median'))} / {_fmt(st.get('p95'))}")

@@ -159,8 +159,10 @@ def write_overlay(
     ax_e, ax_1, ax_2 = fig.subplots(3, 1, sharex=True)
     for label, columns in runs.items():
         t = _c(columns, "time")
-        e_p = np.hypot(_c(columns, "plant.x") - _c(columns, "controller.x_d"),
-                       _c(columns, "plant.y") - _c(columns, "controller.y_d"))
+        e_p = np.hypot(
+            _c(columns, "plant.x") - _c(columns, "controller.x_d"),
+            _c(columns, "plant.y") - _c(columns, "controller.y_d"),
+        )
         ax_e.plot(t, e_p, label=label)
         ax_1.plot(t, _c(columns, "controller.tau1"), label=label)
         ax_2.plot(t, _c(columns, "controller.tau2"), label=label)

@@ -66,13 +66,15 @@ _STATE_UNITS = ("m", "m", "rad", "m/s", "rad/s")
 UNITS: dict[str, str] = dict(
     zip(
         COLUMNS,
-        ("s",)
-        + _STATE_UNITS
-        + ("N·m", "N·m", "N", "N·m", "N·m", "N·m")
-        + _STATE_UNITS
-        + ("N·m", "N·m", "-", "-", "-")
-        + _STATE_UNITS
-        + ("-", "s"),
+        (
+            "s",
+            *_STATE_UNITS,
+            *("N·m", "N·m", "N", "N·m", "N·m", "N·m"),
+            *_STATE_UNITS,
+            *("N·m", "N·m", "-", "-", "-"),
+            *_STATE_UNITS,
+            *("-", "s"),
+        ),
         strict=True,
     )
 )
@@ -171,7 +173,8 @@ class ResultsWriter:
             try:
                 figures(self.staging)
             except Exception as exc:
-                self.abort(metrics, error=f"writing figures failed: {exc!r}")
+                self._write_metrics(metrics, complete=False, error=f"writing figures failed: {exc!r}")
+                self._move_into_place()
                 raise
         self._write_metrics(metrics, complete=True, error=None)
         self._move_into_place()

@@ -155,10 +155,9 @@ class DFLController:
         # (34): compensator dynamics and the torques.
         eta_dot = (v1 * c + v2 * s + v * omega**2) / b1
         guarded = abs(v) < self.config.v_min
-        if guarded:
+        v_div = v
+        if guarded:  # low-speed guard: ±v_min in place of v (v = 0 → +v_min)
             v_div = self.config.v_min if v == 0.0 else math.copysign(self.config.v_min, v)
-        else:
-            v_div = v
         diff = (v2 * c - v1 * s - 2.0 * b1 * eta * omega) / (v_div * b2)  # τ1 − τ2
         tau = np.array(((eta + diff) / 2.0, (eta - diff) / 2.0))
         return tau, float(eta_dot), guarded
@@ -168,7 +167,7 @@ class DFLController:
         arr = np.asarray(xi, dtype=float)
         if arr.shape != (5,):
             raise ValueError(f"the state must have shape (5,), got {arr.shape}")
-        for name, value in zip(STATE_NAMES, arr):
+        for name, value in zip(STATE_NAMES, arr, strict=True):
             if not math.isfinite(value):
                 raise ValueError(f"the state component {name!r} is not finite: {value!r}")
         return arr

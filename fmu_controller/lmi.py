@@ -112,7 +112,9 @@ class HinfLMI:
         self.g = cp.Variable(name="g")
         self.r = cp.Variable(name="r")
         self._problems = {
-            (with_12e, bounded): self._build(with_12e, bounded) for with_12e in (False, True) for bounded in (False, True)
+            (with_12e, bounded): self._build(with_12e, bounded)
+            for with_12e in (False, True)
+            for bounded in (False, True)
         }
 
     def _build(self, with_12e: bool, bounded: bool) -> cp.Problem:

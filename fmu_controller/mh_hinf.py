@@ -142,20 +142,25 @@ class MovingHorizonHinf:
         return self.config.tau_max - np.abs(u_d).max(axis=0)
 
     def _solve(self, A: np.ndarray, x_e: np.ndarray, u_max: np.ndarray, dissipation: float | None):
-        """S2/S3: (31) with ε = 0; if infeasible, with the least feasible ε > 0."""
+        """S2/S3: (31) with ε = 0; if that gives no valid point, with the least feasible ε.
+
+        The least feasible ε comes from the least-r problem (r free): ε = r*(1 + margin)/r_c − 1.
+        Returns (accepted solution or None, its data, ε, every solution computed).
+        """
         r_c = self.config.r_c
         data = LMIData(A, x_e, u_max, dissipation, r_c)
         sol = self.lmi.solve(data)
         solutions = [sol]
         eps = 0.0
-        if sol.status == "infeasible":
+        if not (sol.ok and not self.lmi.check_solution(data, sol)):
             least = self.lmi.solve(LMIData(A, x_e, u_max, dissipation, None))
             solutions.append(least)
-            if least.ok:
-                eps = max(0.0, least.r * (1.0 + self.config.eps_margin) / r_c - 1.0)
-                data = LMIData(A, x_e, u_max, dissipation, r_c * (1.0 + eps))
-                sol = self.lmi.solve(data)
-                solutions.append(sol)
+            if not least.ok:
+                return None, data, eps, solutions
+            eps = max(0.0, least.r * (1.0 + self.config.eps_margin) / r_c - 1.0)
+            data = LMIData(A, x_e, u_max, dissipation, r_c * (1.0 + eps))
+            sol = self.lmi.solve(data)
+            solutions.append(sol)
         accepted = sol if sol.ok and not self.lmi.check_solution(data, sol) else None
         return accepted, data, eps, solutions
 

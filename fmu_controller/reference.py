@@ -82,7 +82,7 @@ class FlatReference(ABC):
     def _extend_heading_grid(self, t_max: float) -> None:
         if self._grid_t.size and self._grid_t[-1] >= t_max:
             return
-        n = int(math.ceil(max(t_max, 1.0) * 1.5 / self.heading_grid_step)) + 1
+        n = math.ceil(max(t_max, 1.0) * 1.5 / self.heading_grid_step) + 1
         grid = np.arange(n) * self.heading_grid_step
         flat = self.flat_outputs(grid)
         self._grid_t = grid

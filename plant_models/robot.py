@@ -77,7 +77,7 @@ class Robot:
 
     def __init__(self, params: RobotParameters, xi0: Sequence[float], integration_step: float = 1e-3) -> None:
         if not (math.isfinite(integration_step) and integration_step > 0):
-            raise ValueError(f"integration_step must be a positive finite number [s], got {integration_step!r}")
+            raise ValueError(f"integration_step must be positive and finite [s], got {integration_step!r}")
         xi0_arr = np.asarray(xi0, dtype=float)
         if xi0_arr.shape != (5,) or not np.all(np.isfinite(xi0_arr)):
             raise ValueError(f"the initial state must be 5 finite numbers, got {xi0!r}")

@@ -1,0 +1,85 @@
+"""One scenario run, end to end: engine, results folder, metrics and figures."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from cosim.engine import RunStatistics, run_python
+from cosim.metrics import compute_metrics
+from cosim.results import COLUMNS, ResultsWriter
+from cosim.scenario import Scenario
+from fmu_controller.config import MHHinfConfig
+
+
+class ColumnRecorder:
+    """An observer that keeps every row in memory, for metrics and figures."""
+
+    def __init__(self, columns: Sequence[str] = COLUMNS) -> None:
+        self.names = tuple(columns)
+        self.rows: list[Sequence[float]] = []
+
+    def __call__(self, row: Sequence[float]) -> None:
+        self.rows.append(row)
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """The recorded rows as one (n,) array per column name."""
+        table = np.array(self.rows, dtype=float).reshape(len(self.rows), len(self.names))
+        return {name: table[:, i] for i, name in enumerate(self.names)}
+
+
+def scenario_metrics(
+    scenario: Scenario, columns: dict[str, np.ndarray], stats: RunStatistics, engine: str
+) -> dict:
+    """metrics.json of a run: the recorded figures plus the engine's counts and timings."""
+    config = scenario.controller.config
+    Ts = config.Ts if isinstance(config, MHHinfConfig) else None
+    windows = [(w.name, w.start, w.stop) for w in scenario.windows]
+    metrics = compute_metrics(columns, windows, scenario.plant.robot.tau_max, Ts)
+    stop = scenario.stop_time
+    metrics.update(
+        scenario=scenario.name,
+        controller=scenario.controller.kind,
+        engine=engine,
+        stop_time=stop,
+        lmi_solves=stats.lmi_solves,
+        solver_iterations=stats.iterations,
+        solves_per_instant=(stats.lmi_solves / len(stats.solve_times)) if stats.solve_times else None,
+        wall_time=stats.wall_time,
+        controller_time=stats.controller_time,
+        plant_time=stats.plant_time,
+        real_time_factor=stop / stats.wall_time if stats.wall_time > 0 else None,
+    )
+    return metrics
+
+
+def run_scenario(
+    scenario: Scenario,
+    out_dir: Path,
+    figures: bool = True,
+    progress: Callable[[float], None] | None = None,
+) -> dict:
+    """Run ``scenario`` with the Python engine into ``out_dir``; returns its metrics.
+
+    ``out_dir`` is replaced as a whole when the run ends; a run that raises leaves a
+    folder whose metrics.json says ``"complete": false`` and the rows up to the error.
+    """
+    from cosim.plots import write_figures  # matplotlib only when figures are made
+
+    recorder = ColumnRecorder()
+    writer = ResultsWriter(out_dir)
+    try:
+        stats = run_python(scenario, observers=(writer.add_row, recorder), progress=progress)
+    except BaseException as exc:
+        writer.abort({"scenario": scenario.name, "engine": "python"}, error=f"{type(exc).__name__}: {exc}")
+        raise
+    columns = recorder.columns()
+    metrics = scenario_metrics(scenario, columns, stats, "python")
+    draw = None
+    if figures:
+        def draw(folder: Path) -> None:
+            write_figures(columns, folder, scenario.plant.robot.tau_max, scenario.name)
+    writer.commit(metrics, figures=draw)
+    return metrics

@@ -1,0 +1,61 @@
+"""The robot model (1), saturation (2) and the RK4 integrator."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from plant_models import Robot, RobotParameters, dynamics, rk4_advance, saturate
+
+P = RobotParameters()
+
+
+def test_beta_of_labmate() -> None:
+    assert P.beta1 == pytest.approx(1 / (0.075 * 80))
+    assert P.beta2 == pytest.approx(0.325 / (0.075 * 2))
+    assert (P.beta3, P.beta4) == (pytest.approx(1 / 80), pytest.approx(0.5))
+
+
+def test_dynamics_is_eq_1() -> None:
+    xi = np.array([1.0, 2.0, 0.3, 0.5, -0.2])
+    d = dynamics(xi, np.array([1.0, 0.5]), np.array([2.0, -1.0]), P)
+    expected = [0.5 * math.cos(0.3), 0.5 * math.sin(0.3), -0.2,
+                P.beta1 * 1.5 + P.beta3 * 2.0, P.beta2 * 0.5 + P.beta4 * -1.0]
+    assert np.allclose(d, expected)
+
+
+def test_saturation_clips_each_torque() -> None:
+    assert np.array_equal(saturate(np.array([5.0, -7.0]), 4.0), [4.0, -4.0])
+    assert np.array_equal(saturate(np.array([3.0, -1.0]), 4.0), [3.0, -1.0])
+
+
+def test_rk4_is_fourth_order() -> None:
+    """Halving the step cuts the error by about 2⁴ on a turning, accelerating robot."""
+    xi0 = np.array([0.0, 0.0, 0.0, 0.5, 0.8])
+    tau, w = np.array([0.3, -0.2]), np.zeros(2)
+    exact = rk4_advance(xi0, tau, w, P, 2.0, 1e-4)
+    e1 = np.abs(rk4_advance(xi0, tau, w, P, 2.0, 0.1) - exact).max()
+    e2 = np.abs(rk4_advance(xi0, tau, w, P, 2.0, 0.05) - exact).max()
+    assert 12 < e1 / e2 < 20
+
+
+def test_robot_applies_saturated_torque_and_holds_inputs() -> None:
+    robot = Robot(P, [0, 0, 0, 0, 0], integration_step=1e-3)
+    robot.set_inputs(np.array([10.0, 10.0]), np.zeros(2))
+    assert np.array_equal(robot.tau_applied, [4.0, 4.0])
+    robot.do_step(0.5)
+    assert robot.xi[3] == pytest.approx(P.beta1 * 8.0 * 0.5)  # v = β1 (4 + 4) t, not with 20 N·m
+    assert robot.time == pytest.approx(0.5)
+    robot.reset()
+    assert np.array_equal(robot.xi, np.zeros(5)) and np.array_equal(robot.tau_cmd, np.zeros(2))
+
+
+def test_bad_parameters_are_refused() -> None:
+    with pytest.raises(ValueError, match="m must be"):
+        RobotParameters(m=0.0)
+    with pytest.raises(ValueError, match="integration_step"):
+        Robot(P, [0] * 5, integration_step=-1.0)
+    with pytest.raises(ValueError, match="initial state"):
+        Robot(P, [0, 0, float("nan"), 0, 0])
