@@ -79,12 +79,14 @@ class RunStatistics:
     solve_times: list[float] = field(default_factory=list)
 
 
-def record(t: float, robot: Robot, xi_meas: np.ndarray, out: ControllerOutput) -> list[float]:
-    """One row in the order of ``cosim.results.COLUMNS``."""
+def record(
+    t: float, robot: Robot, xi_meas: np.ndarray, out: ControllerOutput, xi_d: np.ndarray
+) -> list[float]:
+    """One row in the order of ``cosim.results.COLUMNS``; ``xi_d`` is the reference at t, (5,)."""
     return [
         t, *robot.xi, *robot.tau_cmd, *robot.w, *robot.tau_applied,
         *xi_meas, *out.tau, out.gamma, out.eps, out.lyapunov_ratio, *out.xi_d,
-        out.status, out.solve_time,
+        out.status, out.solve_time, *xi_d,
     ]
 
 
@@ -122,7 +124,7 @@ def run_python(
                 stats.solve_times.append(out.solve_time)
         assert out is not None
         robot.set_inputs(out.tau, w)
-        row = record(t, robot, xi_meas, out)
+        row = record(t, robot, xi_meas, out, reference.at(t)[0])
         for observer in observers:
             observer(row)
         if n < n_steps:

@@ -49,13 +49,18 @@ def _peak(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.maximum(np.max(np.abs(a)), np.max(np.abs(b))))
 
 
+def state_errors(columns: Mapping[str, np.ndarray]) -> np.ndarray:
+    """ξ − ξ_d of the robot against the reference at every row, (n, 5), φ_e wrapped to (−π, π]."""
+    names = ("x", "y", "phi", "v", "omega")
+    e = np.column_stack([_col(columns, f"plant.{a}") - _col(columns, f"reference.{a}_d") for a in names])
+    e[:, 2] = wrap_angle(e[:, 2])
+    return e
+
+
 def tracking_errors(columns: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """Position error e_p [m] and wrapped heading error φ_e [rad], each an (n,) array."""
-    e_x = _col(columns, "plant.x") - _col(columns, "controller.x_d")
-    e_y = _col(columns, "plant.y") - _col(columns, "controller.y_d")
-    d_phi = _col(columns, "plant.phi") - _col(columns, "controller.phi_d")
-    e_phi = np.atleast_1d(np.asarray(wrap_angle(d_phi), dtype=float))
-    return np.hypot(e_x, e_y), e_phi
+    e = state_errors(columns)
+    return np.hypot(e[:, 0], e[:, 1]), e[:, 2]
 
 
 def _status_bits(columns: Mapping[str, np.ndarray]) -> np.ndarray:
@@ -148,12 +153,14 @@ def compute_metrics(
         "lyapunov_ratio_max": float(lyap_finite.max()) if lyap_finite.size else None,
     }
 
+    solve_time = _col(columns, "controller.solve_time")
     if Ts is None:
         metrics.update(
             sampling_instants=None, steps_relaxed=None, steps_check_failed=None, steps_solver_failed=None
         )
     else:
         at_sample = np.abs(t - Ts * np.round(t / Ts)) <= TIME_TOL
+        solve_time = solve_time[at_sample]  # the output is held between instants: count each once
         sampled = status[at_sample]
         metrics["sampling_instants"] = int(at_sample.sum())
         metrics["steps_relaxed"] = int(np.count_nonzero(sampled & int(Status.RELAXED)))
@@ -161,7 +168,7 @@ def compute_metrics(
         metrics["steps_solver_failed"] = int(np.count_nonzero(sampled & int(Status.SOLVER_FAILED)))
     metrics["rows_limited"] = int(np.count_nonzero(status & int(Status.LIMITED)))
     metrics["rows_low_speed_guard"] = int(np.count_nonzero(status & int(Status.LOW_SPEED_GUARD)))
-    metrics["solve_time"] = _solve_time_metrics(_col(columns, "controller.solve_time"))
+    metrics["solve_time"] = _solve_time_metrics(solve_time)
     return metrics
 
 

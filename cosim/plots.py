@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from fmu_controller.reference import wrap_angle
+from cosim.metrics import state_errors, tracking_errors
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -52,7 +52,7 @@ def _limit_lines(ax: Axes, tau_max: float) -> None:
 def _trajectory(columns: Mapping[str, np.ndarray], path: Path, title: str) -> Path:
     fig = _new_figure(7.0, 5.0)
     ax = fig.add_subplot()
-    x_d, y_d = _c(columns, "controller.x_d"), _c(columns, "controller.y_d")
+    x_d, y_d = _c(columns, "reference.x_d"), _c(columns, "reference.y_d")
     x, y = _c(columns, "plant.x"), _c(columns, "plant.y")
     ax.plot(x_d, y_d, "-.", color="tab:gray", label="reference")
     ax.plot(x, y, "-", color="tab:blue", label="robot")
@@ -70,13 +70,8 @@ def _trajectory(columns: Mapping[str, np.ndarray], path: Path, title: str) -> Pa
 
 def _errors_torques(columns: Mapping[str, np.ndarray], path: Path, tau_max: float, title: str) -> Path:
     t = _c(columns, "time")
-    errors = (
-        ("x_e [m]", _c(columns, "plant.x") - _c(columns, "controller.x_d")),
-        ("y_e [m]", _c(columns, "plant.y") - _c(columns, "controller.y_d")),
-        ("φ_e [rad]", np.asarray(wrap_angle(_c(columns, "plant.phi") - _c(columns, "controller.phi_d")))),
-        ("v_e [m/s]", _c(columns, "plant.v") - _c(columns, "controller.v_d")),
-        ("ω_e [rad/s]", _c(columns, "plant.omega") - _c(columns, "controller.omega_d")),
-    )
+    e = state_errors(columns)
+    errors = zip(("x_e [m]", "y_e [m]", "φ_e [rad]", "v_e [m/s]", "ω_e [rad/s]"), e.T, strict=True)
     fig = _new_figure(8.0, 12.0)
     axes = fig.subplots(7, 1, sharex=True)
     for ax, (label, e) in zip(axes[:5], errors, strict=True):
@@ -159,10 +154,7 @@ def write_overlay(
     ax_e, ax_1, ax_2 = fig.subplots(3, 1, sharex=True)
     for label, columns in runs.items():
         t = _c(columns, "time")
-        e_p = np.hypot(
-            _c(columns, "plant.x") - _c(columns, "controller.x_d"),
-            _c(columns, "plant.y") - _c(columns, "controller.y_d"),
-        )
+        e_p, _ = tracking_errors(columns)
         ax_e.plot(t, e_p, label=label)
         ax_1.plot(t, _c(columns, "controller.tau1"), label=label)
         ax_2.plot(t, _c(columns, "controller.tau2"), label=label)

@@ -58,8 +58,19 @@ COLUMNS: tuple[str, ...] = (
     "controller.omega_d",
     "controller.status",
     "controller.solve_time",
+    "reference.x_d",
+    "reference.y_d",
+    "reference.phi_d",
+    "reference.v_d",
+    "reference.omega_d",
 )
-"""Recorded columns in file order; one row per base step."""
+"""Recorded columns in file order; one row per base step.
+
+``plant.*`` and ``controller.*`` are the FMUs' inputs and outputs as a master sees them
+(a controller's outputs are held between its communication points); ``reference.*`` is
+the scenario's reference ξ_d evaluated by the master at every row, so that tracking
+errors are taken at the same instant as the robot's state.
+"""
 
 _STATE_UNITS = ("m", "m", "rad", "m/s", "rad/s")
 
@@ -74,6 +85,7 @@ UNITS: dict[str, str] = dict(
             *("N·m", "N·m", "-", "-", "-"),
             *_STATE_UNITS,
             *("-", "s"),
+            *_STATE_UNITS,
         ),
         strict=True,
     )

@@ -21,11 +21,11 @@ def _columns() -> dict[str, np.ndarray]:
     t = np.arange(N) * 0.01
     cols = {name: np.zeros(N) for name in COLUMNS}
     cols["time"] = t
-    cols["controller.x_d"] = np.cos(t)
-    cols["controller.y_d"] = np.sin(t)
-    cols["controller.phi_d"] = t + np.pi / 2  # grows past π: errors must be wrapped
+    cols["reference.x_d"] = np.cos(t)
+    cols["reference.y_d"] = np.sin(t)
+    cols["reference.phi_d"] = t + np.pi / 2  # grows past π: errors must be wrapped
     for a in ("x", "y", "phi"):
-        cols[f"plant.{a}"] = cols[f"controller.{a}_d"].copy()
+        cols[f"plant.{a}"] = cols[f"reference.{a}_d"].copy()
     cols["controller.gamma"] = np.full(N, np.nan)
     cols["controller.lyapunov_ratio"] = np.full(N, np.nan)
     cols["controller.status"] = np.zeros(N, dtype=np.int64)
@@ -58,7 +58,7 @@ def test_errors_combine_x_and_y_and_are_windowed() -> None:
 
 def test_heading_error_is_wrapped() -> None:
     cols = _columns()
-    cols["plant.phi"] = cols["controller.phi_d"] + 2 * np.pi + 0.05  # the same heading, plus 0.05 rad
+    cols["plant.phi"] = cols["reference.phi_d"] + 2 * np.pi + 0.05  # the same heading, plus 0.05 rad
     cols["plant.phi"][:100] -= 4 * np.pi
     m = compute_metrics(cols, WINDOWS, 4.0, 0.2)
     for name, _, _ in WINDOWS:
@@ -156,8 +156,8 @@ def test_empty_window_and_bad_arguments() -> None:
         compute_metrics(cols, [("a", 0, 1), ("a", 1, 2)], 4.0, 0.2)
     with pytest.raises(ValueError, match="Ts"):
         compute_metrics(cols, WINDOWS, 4.0, 0.0)
-    del cols["controller.x_d"]
-    with pytest.raises(KeyError, match=r"controller\.x_d"):
+    del cols["reference.x_d"]
+    with pytest.raises(KeyError, match=r"reference\.x_d"):
         compute_metrics(cols, WINDOWS, 4.0, 0.2)
 
 
@@ -175,3 +175,12 @@ def test_summary_shows_the_figures() -> None:
     assert any("limit held" in line and line.rstrip().endswith("NO") for line in lines)
     assert any(line.startswith("engine") and "python" in line for line in lines)
     assert any(line.startswith("wall_time") and "12.5" in line for line in lines)
+
+
+def test_held_solve_time_is_counted_once_per_sampling_instant() -> None:
+    """A controller's solve_time output is held between instants; metrics must not count it 20 times."""
+    cols = _columns()
+    cols["controller.solve_time"] = np.repeat(np.arange(1, 52) * 0.001, 20)[:N]
+    st = compute_metrics(cols, WINDOWS, 4.0, 0.2)["solve_time"]
+    assert st["total"] == pytest.approx(0.001 * 51 * 52 / 2)
+    assert st["median"] == pytest.approx(0.026)

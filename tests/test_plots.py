@@ -19,10 +19,10 @@ def _columns(with_gamma: bool) -> dict[str, np.ndarray]:
     t = np.arange(n) * 0.01
     cols = {name: np.zeros(n) for name in COLUMNS}
     cols["time"] = t
-    cols["controller.x_d"], cols["controller.y_d"] = np.cos(t), np.sin(t)
-    cols["controller.phi_d"] = t + np.pi / 2
+    cols["reference.x_d"], cols["reference.y_d"] = np.cos(t), np.sin(t)
+    cols["reference.phi_d"] = t + np.pi / 2
     cols["plant.x"], cols["plant.y"] = np.cos(t) + 0.1 * np.exp(-t), np.sin(t)
-    cols["plant.phi"] = cols["controller.phi_d"] + 0.1
+    cols["plant.phi"] = cols["reference.phi_d"] + 0.1
     cols["controller.tau1"] = 5.0 * np.sin(5 * t)
     cols["plant.tau1_applied"] = np.clip(cols["controller.tau1"], -4.0, 4.0)
     cols["controller.gamma"] = np.where(t > 0.5, 2.0, np.nan) if with_gamma else np.full(n, np.nan)

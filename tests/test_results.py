@@ -35,10 +35,12 @@ def _leftovers(parent: Path) -> list[str]:
 
 
 def test_columns_and_units_agree() -> None:
-    assert COLUMNS[0] == "time" and len(COLUMNS) == 29 and len(set(COLUMNS)) == 29
+    assert COLUMNS[0] == "time" and len(COLUMNS) == 34 and len(set(COLUMNS)) == 34
     assert list(UNITS) == list(COLUMNS)
     assert UNITS["plant.w1"] == "N" and UNITS["plant.w2"] == "N·m"
     assert UNITS["controller.phi_d"] == "rad" and UNITS["controller.solve_time"] == "s"
+    assert UNITS["reference.v_d"] == "m/s"
+    assert COLUMNS[-5:] == tuple(f"reference.{a}_d" for a in ("x", "y", "phi", "v", "omega"))
 
 
 def test_header_is_quoted_and_status_is_integer(tmp_path: Path) -> None:
@@ -91,8 +93,8 @@ def test_round_trip_property(values: list[float]) -> None:
 
 def test_add_row_checks_length_and_integers(tmp_path: Path) -> None:
     with ResultsWriter(tmp_path / "run") as w:
-        with pytest.raises(ValueError, match="expected 29"):
-            w.add_row([0.0] * 28)
+        with pytest.raises(ValueError, match="expected 34"):
+            w.add_row([0.0] * (len(COLUMNS) - 1))
         row = [0.0] * len(COLUMNS)
         row[STATUS] = 1.5
         with pytest.raises(ValueError, match="integers"):
