@@ -90,21 +90,40 @@ def record(
     ]
 
 
+@dataclass(frozen=True)
+class LoopObjects:
+    """The Python objects of one run: what the FMUs wrap, built from a scenario."""
+
+    reference: FlatReference
+    controller: Controller
+    robot: Robot
+
+
+def build_objects(scenario: Scenario) -> LoopObjects:
+    """The reference, controller and robot of ``scenario``, at their initial state."""
+    reference = make_reference(scenario.reference, scenario.controller.model)
+    controller = make_controller(scenario.controller, reference)
+    robot = Robot(scenario.plant.robot, initial_state(scenario, reference), scenario.plant.integration_step)
+    return LoopObjects(reference, controller, robot)
+
+
 def run_python(
     scenario: Scenario,
     observers: Sequence[Observer] = (),
     progress: Callable[[float], None] | None = None,
+    objects: LoopObjects | None = None,
 ) -> RunStatistics:
     """Run ``scenario`` in-process; every row goes to each observer. Returns the statistics.
 
     ``progress`` (optional) is called with the fraction done, about a hundred times.
+    ``objects`` (optional) are the objects to run, from :func:`build_objects`, for a
+    caller that inspects them afterwards.
     """
     h = scenario.step
     n_steps = round(scenario.stop_time / h)
     ctrl_every = round(scenario.controller.step / h)
-    reference = make_reference(scenario.reference, scenario.controller.model)
-    controller = make_controller(scenario.controller, reference)
-    robot = Robot(scenario.plant.robot, initial_state(scenario, reference), scenario.plant.integration_step)
+    loop = objects if objects is not None else build_objects(scenario)
+    reference, controller, robot = loop.reference, loop.controller, loop.robot
     stats = RunStatistics()
     out: ControllerOutput | None = None
     xi_meas = robot.xi.copy()

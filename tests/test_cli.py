@@ -1,0 +1,76 @@
+"""The wmr-cosim command line: a run writes a whole results folder; bad input writes nothing."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from cosim.cli import main
+from cosim.results import read_results
+from tests.conftest import SCENARIOS
+
+SHORT = """
+[scenario]
+name = "short"
+stop_time = 3.0
+[plant.initial_state]
+value = [0.0, -0.2, 0.1, 0.1, 0.0]
+[controller]
+kind = "mh_hinf"
+[[disturbance]]
+input = "w1"
+kind = "step"
+amplitude = 5.0
+start = 1.0
+"""
+
+
+def test_run_writes_results_metrics_and_figures(tmp_path: Path, capsys) -> None:
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(SHORT)
+    out = tmp_path / "out"
+    assert main(["run", str(scenario), "--out", str(out)]) == 0
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["fig3_trajectory.png", "fig4_errors_torques.png", "fig5_gamma_lyapunov.png",
+                     "metrics.json", "results.csv"]
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["complete"] is True and metrics["rows"] == 301 and metrics["engine"] == "python"
+    assert metrics["sampling_instants"] == 16 and metrics["limit_held"] is True
+    cols = read_results(out)
+    assert np.allclose(cols["plant.w1"][cols["time"] >= 1.0], 5.0)
+    assert "short" in capsys.readouterr().out  # the summary
+
+
+def test_same_scenario_twice_gives_identical_results(tmp_path: Path) -> None:
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(SHORT)
+    for name in ("a", "b"):
+        assert main(["run", str(scenario), "--out", str(tmp_path / name), "--quiet", "--no-figures"]) == 0
+    a, b = read_results(tmp_path / "a"), read_results(tmp_path / "b")
+    for name in a:
+        if name != "controller.solve_time":
+            assert np.array_equal(a[name], b[name], equal_nan=True), name
+
+
+def test_bad_scenario_exits_2_with_one_line_and_writes_nothing(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text(SHORT.replace('kind = "mh_hinf"', 'kind = "mh_hinf"\nr_c = -1.0'))
+    out = tmp_path / "out"
+    proc = subprocess.run(
+        [sys.executable, "-m", "cosim.cli", "run", str(SCENARIOS / "paper_fig4.toml"), str(bad), "--out", str(out)],
+        capture_output=True, text=True, check=False,
+    )
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "bad.toml" in lines[0] and "controller.r_c" in lines[0]
+    assert "Traceback" not in proc.stderr
+    assert not out.exists()  # validated before anything ran: the good scenario did not run either
+
+
+def test_missing_file_exits_2(tmp_path: Path, capsys) -> None:
+    assert main(["run", str(tmp_path / "nope.toml")]) == 2
+    assert "nope.toml" in capsys.readouterr().err
