@@ -61,7 +61,8 @@ def test_bad_scenario_exits_2_with_one_line_and_writes_nothing(tmp_path: Path) -
     bad.write_text(SHORT.replace('kind = "mh_hinf"', 'kind = "mh_hinf"\nr_c = -1.0'))
     out = tmp_path / "out"
     proc = subprocess.run(
-        [sys.executable, "-m", "cosim.cli", "run", str(SCENARIOS / "paper_fig4.toml"), str(bad), "--out", str(out)],
+        [sys.executable, "-m", "cosim.cli", "run", str(SCENARIOS / "paper_fig4.toml"), str(bad),
+         "--out", str(out)],
         capture_output=True, text=True, check=False,
     )
     assert proc.returncode == 2

@@ -12,6 +12,12 @@ from tests.conftest import Run
 TAU_MAX = 4.0
 
 
+def torques(run: Run, which: str = "controller.tau") -> np.ndarray:
+    """(n, 2) torques: ``controller.tau`` commanded, ``plant.tau`` + ``_applied`` applied."""
+    suffix = "_applied" if which == "plant.tau" else ""
+    return np.column_stack([run.columns[f"{which}{j}{suffix}"] for j in (1, 2)])
+
+
 def sampled(run: Run, name: str) -> np.ndarray:
     """A column at the sampling instants k·Ts only."""
     t = run.columns["time"]
@@ -20,11 +26,10 @@ def sampled(run: Run, name: str) -> np.ndarray:
 
 
 def test_commanded_torque_never_exceeds_the_limit(paper_run: Run) -> None:
-    tau = np.column_stack((paper_run.columns["controller.tau1"], paper_run.columns["controller.tau2"]))
+    tau = torques(paper_run)
     assert np.all(np.isfinite(tau))
     assert np.abs(tau).max() <= TAU_MAX
-    applied = np.column_stack((paper_run.columns["plant.tau1_applied"], paper_run.columns["plant.tau2_applied"]))
-    assert np.array_equal(applied, tau)  # the robot's saturation never has to act
+    assert np.array_equal(torques(paper_run, "plant.tau"), tau)  # the robot's saturation never has to act
 
 
 def test_converges_is_pushed_off_by_the_disturbance_and_converges_again(paper_run: Run) -> None:
@@ -92,7 +97,7 @@ def test_check_32_failures_are_clipped_and_reported(paper_run: Run) -> None:
     failed = (status & Status.CHECK_FAILED) > 0
     limited = (status & Status.LIMITED) > 0
     assert failed[0]  # the notes: with the paper's own initial error, (32) fails at t = 0
-    tau = np.abs(np.column_stack((paper_run.columns["controller.tau1"], paper_run.columns["controller.tau2"])))
+    tau = np.abs(torques(paper_run))
     assert np.all(tau[limited].max(axis=1) == TAU_MAX)  # clipped rows sit exactly on the limit
     assert np.all(tau[~limited].max(axis=1) <= TAU_MAX)
 
@@ -108,8 +113,7 @@ def test_lyapunov_ratio_exceeds_one_only_where_the_problem_was_relaxed(paper_run
 def test_comparison_controller_runs_to_the_end_and_converges(dfl_run: Run) -> None:
     cols = dfl_run.columns
     assert cols["time"][-1] == 50.0 and len(cols["time"]) == 5001
-    tau = np.column_stack((cols["controller.tau1"], cols["controller.tau2"]))
-    assert np.all(np.isfinite(tau))
+    assert np.all(np.isfinite(torques(dfl_run)))
     e_p, _ = tracking_errors(cols)
     assert e_p[dfl_run.window(15.0, 25.0)].max() > 0.2  # disturbed like the MH-H∞ run
     assert np.sqrt(np.mean(e_p[dfl_run.window(40.0, 50.0)] ** 2)) < 0.01
@@ -119,7 +123,7 @@ def test_comparison_controller_runs_to_the_end_and_converges(dfl_run: Run) -> No
 
 def test_gain_set_c_exceeds_the_limit_where_mh_hinf_does_not(paper_run: Run, dfl_run: Run) -> None:
     """The measured comparison (not the paper's claim, which names A and B): see the README."""
-    peak = np.abs(np.column_stack((dfl_run.columns["controller.tau1"], dfl_run.columns["controller.tau2"]))).max()
+    peak = np.abs(torques(dfl_run)).max()
     if dfl_run.scenario.controller.config.k_p == 4.0:  # set C
         assert peak > TAU_MAX
     else:
