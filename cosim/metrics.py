@@ -120,7 +120,7 @@ def compute_metrics(
         max_position_error, rms_heading_error, gamma {min, max, mean}}}, ``peak_tau_commanded``,
         ``peak_tau_applied``, ``torque_limit``, ``limit_held``, ``gamma`` {min, max},
         ``lyapunov_ratio_max``, ``sampling_instants``, ``steps_relaxed``,
-        ``steps_check_failed``, ``steps_solver_failed``, ``rows_limited``,
+        ``steps_check_failed``, ``steps_solver_failed``, ``steps_restarted``, ``rows_limited``,
         ``rows_low_speed_guard``, ``solve_time`` {median, p95, max, total} or None.
     """
     names = [w[0] for w in windows]
@@ -156,7 +156,8 @@ def compute_metrics(
     solve_time = _col(columns, "controller.solve_time")
     if Ts is None:
         metrics.update(
-            sampling_instants=None, steps_relaxed=None, steps_check_failed=None, steps_solver_failed=None
+            sampling_instants=None, steps_relaxed=None, steps_check_failed=None, steps_solver_failed=None,
+            steps_restarted=None,
         )
     else:
         at_sample = np.abs(t - Ts * np.round(t / Ts)) <= TIME_TOL
@@ -166,6 +167,7 @@ def compute_metrics(
         metrics["steps_relaxed"] = int(np.count_nonzero(sampled & int(Status.RELAXED)))
         metrics["steps_check_failed"] = int(np.count_nonzero(sampled & int(Status.CHECK_FAILED)))
         metrics["steps_solver_failed"] = int(np.count_nonzero(sampled & int(Status.SOLVER_FAILED)))
+        metrics["steps_restarted"] = int(np.count_nonzero(sampled & int(Status.RESTARTED)))
     metrics["rows_limited"] = int(np.count_nonzero(status & int(Status.LIMITED)))
     metrics["rows_low_speed_guard"] = int(np.count_nonzero(status & int(Status.LOW_SPEED_GUARD)))
     metrics["solve_time"] = _solve_time_metrics(solve_time)
@@ -185,6 +187,7 @@ _KNOWN = {
     "steps_relaxed",
     "steps_check_failed",
     "steps_solver_failed",
+    "steps_restarted",
     "rows_limited",
     "rows_low_speed_guard",
     "solve_time",
@@ -247,7 +250,10 @@ def format_summary(metrics: Mapping[str, object]) -> str:
         "steps relaxed / check failed",
         f"{_fmt(metrics.get('steps_relaxed'))} / {_fmt(metrics.get('steps_check_failed'))}",
     )
-    row("steps solver failed", metrics.get("steps_solver_failed"))
+    row(
+        "steps solver failed / restarted",
+        f"{_fmt(metrics.get('steps_solver_failed'))} / {_fmt(metrics.get('steps_restarted'))}",
+    )
     row(
         "rows limited / low-speed guard",
         f"{_fmt(metrics.get('rows_limited'))} / {_fmt(metrics.get('rows_low_speed_guard'))}",

@@ -382,8 +382,8 @@ def _read_reference(tab: _Table) -> ReferenceSpec:
     return ReferenceSpec(kind, params)
 
 
-def _read_mh_hinf(tab: _Table) -> MHHinfConfig:
-    d = MHHinfConfig()
+def _read_mh_hinf(tab: _Table, plant: RobotParameters) -> MHHinfConfig:
+    d = MHHinfConfig(tau_max=plant.tau_max)  # the controller's limit defaults to the robot's
     positive = ("Ts", "r_c", "q1", "q2", "tau_max", "lmi_margin", "eps_margin", "check_tol")
     params: dict[str, Any] = tab.positives(positive, d)
     params["c_weights"] = tab.numbers("c_weights", 5, d.c_weights, nonnegative=True)
@@ -400,7 +400,9 @@ def _read_dfl(tab: _Table) -> DFLConfig:
 
 def _read_controller(tab: _Table, base_step: float, plant: RobotParameters) -> ControllerSpec:
     kind = tab.string("kind", choices=CONTROLLER_KINDS)
-    config: MHHinfConfig | DFLConfig = _read_mh_hinf(tab) if kind == "mh_hinf" else _read_dfl(tab)
+    config: MHHinfConfig | DFLConfig = _read_mh_hinf(tab, plant) if kind == "mh_hinf" else _read_dfl(tab)
+    if isinstance(config, MHHinfConfig) and not tab.has("step") and not _is_multiple(config.Ts, base_step):
+        raise tab.error("Ts", f"an integer multiple of scenario.step ({base_step!r})", _describe(config.Ts))
     step = tab.number("step", config.Ts if isinstance(config, MHHinfConfig) else base_step, positive=True)
     if not _is_multiple(step, base_step):
         raise tab.error("step", f"an integer multiple of scenario.step ({base_step!r})", _describe(step))
@@ -507,6 +509,9 @@ def load_scenario(path: str | Path) -> Scenario:
     description = head.string("description", "", allow_empty=True)
     stop_time = head.number("stop_time", positive=True)
     step = head.number("step", DEFAULT_STEP, positive=True)
+    if not _is_multiple(stop_time, step):
+        expected = f"an integer multiple of scenario.step ({step!r})"
+        raise head.error("stop_time", expected, _describe(stop_time))
     head.finish()
     plant = _read_plant(root.subtable("plant"), step)
     reference = _read_reference(root.subtable("reference"))

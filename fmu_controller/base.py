@@ -18,6 +18,9 @@ class Status(enum.IntFlag):
     SOLVER_FAILED: no valid LMI solution at the last sampling instant; the last valid
         gain is kept (or K = 0, feed-forward only, if there has been none).
     LOW_SPEED_GUARD: the comparison controller's low-speed guard is active.
+    RESTARTED: (31) with the dissipation constraint (12e) had no solution for any ε, so
+        the problem was solved without (12e) and the recursion (14) restarted as at S2
+        (p_0 := x_eᵀ P_k x_e). Not in the paper, which assumes (12e) stays feasible.
     """
 
     OK = 0
@@ -26,6 +29,7 @@ class Status(enum.IntFlag):
     CHECK_FAILED = 4
     SOLVER_FAILED = 8
     LOW_SPEED_GUARD = 16
+    RESTARTED = 32
 
 
 @dataclass(frozen=True)

@@ -45,8 +45,14 @@ class MHHinfConfig:
 
     def __post_init__(self) -> None:
         _check_positive(self, ("Ts", "r_c", "q1", "q2", "tau_max", "lmi_margin", "eps_margin", "check_tol"))
-        if len(self.c_weights) != 5 or not all(math.isfinite(c) and c >= 0 for c in self.c_weights):
-            raise ValueError(f"MHHinfConfig.c_weights must be 5 non-negative numbers, got {self.c_weights!r}")
+        if (
+            len(self.c_weights) != 5
+            or not all(math.isfinite(c) and c >= 0 for c in self.c_weights)
+            or not any(c > 0 for c in self.c_weights)
+        ):
+            raise ValueError(
+                f"MHHinfConfig.c_weights must be 5 non-negative numbers, not all zero, got {self.c_weights!r}"
+            )
         if not (isinstance(self.umax_grid, int) and self.umax_grid >= 2):
             raise ValueError(f"MHHinfConfig.umax_grid must be an integer ≥ 2, got {self.umax_grid!r}")
 

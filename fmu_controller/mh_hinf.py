@@ -175,6 +175,13 @@ class MovingHorizonHinf:
         first = self.P is None
         dissipation = None if first else self.p0 - self.p + float(x_e @ self.P @ x_e)  # (12e)
         accepted, data, eps, solutions = self._solve(A, x_e, u_max, dissipation)
+        if accepted is None and not first:
+            # (12e) admits no solution for any ε: restart the recursion without it, as S2 does.
+            accepted, data, eps, more = self._solve(A, x_e, u_max, None)
+            solutions += more
+            if accepted is not None:
+                first = True
+                status |= Status.RESTARTED
         if accepted is not None:
             Q_inv = np.linalg.inv(accepted.Q)
             self.K = accepted.Y @ Q_inv  # K_k = Y_k Q_k⁻¹

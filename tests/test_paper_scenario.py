@@ -7,7 +7,7 @@ import numpy as np
 from cosim.metrics import tracking_errors
 from fmu_controller.base import Status
 from fmu_controller.mh_hinf import MovingHorizonHinf
-from tests.conftest import Run
+from tests.conftest import SCENARIOS, Run, run_file
 
 TAU_MAX = 4.0
 
@@ -128,3 +128,17 @@ def test_gain_set_c_exceeds_the_limit_where_mh_hinf_does_not(paper_run: Run, dfl
         assert peak > TAU_MAX
     else:
         assert peak < TAU_MAX
+
+
+def test_infeasible_dissipation_constraint_restarts_instead_of_freezing_the_gain() -> None:
+    """step_disturbance.toml: (12e) has no solution for any ε under the step; the controller
+    restarts the recursion (14) without it rather than keeping a stale gain."""
+    run = run_file(SCENARIOS / "step_disturbance.toml")
+    status = sampled(run, "controller.status").astype(int)
+    t = sampled(run, "time")
+    restarted = (status & Status.RESTARTED) > 0
+    assert restarted.any() and not np.any(status & Status.SOLVER_FAILED)
+    assert t[restarted].min() >= 5.0  # only once the step disturbance has acted
+    assert np.abs(torques(run)).max() <= TAU_MAX
+    e_p, _ = tracking_errors(run.columns)
+    assert e_p[run.window(15.0, 20.0)].max() < 0.05  # and it still tracks afterwards

@@ -333,3 +333,33 @@ def test_duplicate_key_is_a_syntax_error(tmp_path: Path) -> None:
 def test_missing_file(tmp_path: Path) -> None:
     path = tmp_path / "absent.toml"
     assert _error_of(path) == f"{path}: file not found"
+
+
+def _minimal(tmp_path: Path, scenario: str = "", controller: str = "", plant: str = "") -> Path:
+    path = tmp_path / "m.toml"
+    path.write_text(
+        f"[scenario]\nstop_time = 1.0\n{scenario}\n[plant]\n{plant}\n"
+        f'[controller]\nkind = "mh_hinf"\n{controller}\n'
+    )
+    return path
+
+
+def test_stop_time_must_be_a_multiple_of_the_step(tmp_path: Path) -> None:
+    with pytest.raises(ScenarioError, match=r"scenario\.stop_time: expected an integer multiple"):
+        load_scenario(_minimal(tmp_path, scenario="step = 0.3"))
+
+
+def test_controller_limit_defaults_to_the_robots(tmp_path: Path) -> None:
+    loaded = load_scenario(_minimal(tmp_path, plant="tau_max = 3.0"))
+    assert loaded.controller.config.tau_max == 3.0 and loaded.controller.model.tau_max == 3.0
+
+
+def test_a_bad_ts_without_a_step_is_reported_on_ts(tmp_path: Path) -> None:
+    expected = r"controller\.Ts: expected an integer multiple of scenario\.step"
+    with pytest.raises(ScenarioError, match=expected):
+        load_scenario(_minimal(tmp_path, controller="Ts = 0.015"))
+
+
+def test_all_zero_performance_weights_are_refused(tmp_path: Path) -> None:
+    with pytest.raises(ScenarioError, match=r"controller\.c_weights"):
+        load_scenario(_minimal(tmp_path, controller="c_weights = [0, 0, 0, 0, 0]"))
