@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from fmu_controller.base import ControllerOutput, Status
+from fmu_controller.base import ControllerOutput, Status, same_instant
 from fmu_controller.config import DFLConfig
 from fmu_controller.reference import FlatReference
 from plant_models.parameters import RobotParameters
@@ -103,7 +103,9 @@ class DFLController:
         xi = self._checked_state(xi)
         if not math.isfinite(t):
             raise ValueError(f"the time must be finite, got {t!r}")
-        if self._started and t < self._time:
+        if self._started and same_instant(t, self._time):
+            t = self._time  # the same instant: η is not advanced again
+        elif self._started and t < self._time:
             raise ValueError(f"time went backwards: evaluate at t = {t} s after t = {self._time} s")
         if self._started:
             # Zero-order hold of η̇ over the communication step, explicit Euler.

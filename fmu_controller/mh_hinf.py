@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fmu_controller.base import ControllerOutput, Status
+from fmu_controller.base import ControllerOutput, Status, same_instant
 from fmu_controller.config import MHHinfConfig
 from fmu_controller.linearisation import ErrorModel, state_matrix
 from fmu_controller.lmi import HinfLMI, LMIData, LMISolution
@@ -25,9 +25,6 @@ from plant_models.parameters import RobotParameters
 #: Lower bound on u_jk,max of (13) [N·m], so that (12d) stays meaningful where u_d
 #: comes within this of the limit (the reference is then flagged as infeasible).
 U_MAX_FLOOR = 1e-3
-
-#: Two times closer than this fraction of Ts are the same instant.
-_TIME_TOL = 1e-9
 
 
 def tracking_error(xi: np.ndarray, xi_d: np.ndarray) -> np.ndarray:
@@ -129,10 +126,11 @@ class MovingHorizonHinf:
 
     def _is_sampling_instant(self, t: float) -> bool:
         t_k = self.next_sample_time()
-        tol = _TIME_TOL * max(1.0, abs(t_k))
-        if t > t_k + tol:
+        if same_instant(t, t_k):
+            return True
+        if t > t_k:
             raise ValueError(f"sampling instant t_{self.k} = {t_k:g} s was skipped (now t = {t:g} s)")
-        return abs(t - t_k) <= tol
+        return False
 
     # -- Algorithm 1 -----------------------------------------------------------
     def u_max(self, t_k: float) -> np.ndarray:
@@ -218,11 +216,14 @@ class MovingHorizonHinf:
         for name, value in zip(("x", "y", "phi", "v", "omega"), xi, strict=True):
             if not math.isfinite(value):
                 raise ValueError(f"measurement {name} is not finite: {value!r}")
-        if t < self.last_t:
+        if t < self.last_t and not same_instant(t, self.last_t):
             raise ValueError(f"time went backwards: {t:g} s after {self.last_t:g} s")
-        xi_d, u_d = self.reference.at(t)
         solve_time, solves, iterations = 0.0, 0, 0
-        if self._is_sampling_instant(t):
+        sampling = self._is_sampling_instant(t)
+        if sampling:  # the instant as k·Ts, so that hosts whose clocks differ by round-off agree
+            t = self.next_sample_time()
+        xi_d, u_d = self.reference.at(t)
+        if sampling:
             solve_time, solves, iterations = self._sample(t, xi, xi_d, u_d)
         self.last_t = t
         x_e = tracking_error(xi, xi_d)

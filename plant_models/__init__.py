@@ -1,5 +1,7 @@
 """The robot: model (1), its parameters, saturation (2) and a fixed-step integrator."""
 
+__version__ = "0.1.0"
+
 from plant_models.parameters import RobotParameters
 from plant_models.robot import STATE_NAMES, STATE_UNITS, Robot, dynamics, rk4_advance, saturate
 

@@ -1,0 +1,237 @@
+"""A pythonfmu slave that never crashes its host: the base of this project's FMU classes.
+
+The FMU classes of this project are thin adapters: they map FMI variables onto a plain
+Python object (a :class:`~plant_models.robot.Robot` or a controller) that has no FMI in
+it. This base class holds what they share:
+
+* variables declared with a unit and a description (``build_fmu.py`` writes the units
+  into ``modelDescription.xml``; pythonfmu writes none);
+* input and parameter checks: a NaN or infinite input, or a parameter out of range, is
+  logged at fmi2Error level, the value is not taken, and the next ``fmi2DoStep`` returns
+  ``fmi2Discard`` with the reason logged. (pythonfmu can report only fmi2Fatal from a
+  setter, which would declare every FMU of the process unusable, so the refusal comes at
+  the step.) Outputs keep their last valid values meanwhile;
+* ``fmi2DoStep`` never raises: an exception in the model is logged and the step discarded;
+* the FMU state (``fmi2GetFMUstate``/``fmi2SetFMUstate`` and their serialisation) is
+  what :meth:`snapshot` returns, plain JSON-ready Python values.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu.enums import Fmi2Status
+
+from plant_models import __version__
+
+Check = Callable[[float], str | None]
+
+
+def positive(value: float) -> str | None:
+    """A check: None if ``value`` is a positive finite number, else why not."""
+    return None if math.isfinite(value) and value > 0 else "must be a positive finite number"
+
+
+def non_negative(value: float) -> str | None:
+    """A check: None if ``value`` is a non-negative finite number, else why not."""
+    return None if math.isfinite(value) and value >= 0 else "must be a non-negative finite number"
+
+
+def finite(value: float) -> str | None:
+    """A check: None if ``value`` is finite, else why not."""
+    return None if math.isfinite(value) else "must be finite"
+
+
+class GuardedSlave(Fmi2Slave):
+    """Base class of the project's FMUs (see the module docstring).
+
+    Subclasses declare variables with :meth:`add_input`, :meth:`add_parameter`,
+    :meth:`add_output`, and implement :meth:`advance` (the step), and optionally
+    :meth:`refresh` (outputs that depend on inputs at the same instant),
+    :meth:`snapshot` / :meth:`restore` (the model's state) and :meth:`invalidate`
+    (forget objects built from parameters).
+    """
+
+    author = "wmr-mhhinf"
+    license = "MIT"
+    version = __version__
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.units: dict[str, str] = {}
+        self.values: dict[str, float] = {}
+        self.parameters: set[str] = set()
+        self.time = 0.0
+        self.initialized = False
+        self.fault: str | None = None
+
+    # -- declaring variables -------------------------------------------------
+    def _add(
+        self,
+        name: str,
+        start: float,
+        unit: str,
+        description: str,
+        causality: Fmi2Causality,
+        variability: Fmi2Variability,
+        check: Check | None,
+    ) -> None:
+        self.units[name] = unit
+        self.values[name] = float(start)
+        if causality == Fmi2Causality.parameter:
+            self.parameters.add(name)
+        self.register_variable(
+            Real(
+                name,
+                causality=causality,
+                variability=variability,
+                description=description,
+                getter=lambda: self.values[name],
+                setter=lambda v: self._set(name, float(v), check),
+            )
+        )
+
+    def add_input(self, name: str, start: float, unit: str, description: str) -> None:
+        """A continuous Real input; NaN and ±inf are refused."""
+        self._add(name, start, unit, description, Fmi2Causality.input, Fmi2Variability.continuous, finite)
+
+    def add_parameter(
+        self, name: str, start: float, unit: str, description: str, check: Check = positive
+    ) -> None:
+        """A fixed Real parameter, checked with ``check`` (positive by default)."""
+        self._add(name, start, unit, description, Fmi2Causality.parameter, Fmi2Variability.fixed, check)
+
+    def add_output(
+        self,
+        name: str,
+        getter: Callable[[], float],
+        unit: str,
+        description: str,
+        variability: Fmi2Variability = Fmi2Variability.continuous,
+    ) -> None:
+        """A Real output read through ``getter`` (after :meth:`refresh`)."""
+        self.units[name] = unit
+        self.register_variable(
+            Real(
+                name,
+                causality=Fmi2Causality.output,
+                variability=variability,
+                description=description,
+                getter=getter,
+            )
+        )
+
+    def add_integer_output(self, name: str, getter: Callable[[], int], description: str) -> None:
+        """A discrete Integer output."""
+        self.register_variable(
+            Integer(
+                name,
+                causality=Fmi2Causality.output,
+                variability=Fmi2Variability.discrete,
+                description=description,
+                getter=getter,
+            )
+        )
+
+    # -- setting values ------------------------------------------------------
+    def _set(self, name: str, value: float, check: Check | None) -> None:
+        is_parameter = name in self.parameters
+        if is_parameter and self.initialized:
+            self.refuse(f"parameter {name} cannot change after initialisation (variability fixed)")
+            return
+        problem = check(value) if check is not None else None
+        if problem is not None:
+            self.refuse(f"{name} = {value!r} refused: {problem}")
+            return
+        self.values[name] = value
+        if is_parameter:
+            self.invalidate()
+
+    def refuse(self, message: str) -> None:
+        """Log ``message`` as an error and make the next step return fmi2Discard."""
+        self.log(message, Fmi2Status.error)
+        if self.fault is None:
+            self.fault = message
+
+    # -- FMI calls -------------------------------------------------------------
+    def setup_experiment(self, start_time: float, *args: Any) -> None:
+        self.time = float(start_time)
+
+    def exit_initialization_mode(self) -> None:
+        self.initialized = True
+
+    def get_real(self, vrs: list[int]) -> list[float]:
+        self._refresh_safely()
+        return super().get_real(vrs)
+
+    def get_integer(self, vrs: list[int]) -> list[int]:
+        self._refresh_safely()
+        return super().get_integer(vrs)
+
+    def _refresh_safely(self) -> None:
+        if self.fault is not None:
+            return
+        try:
+            self.refresh()
+        except Exception as exc:  # never into the host: log, keep the last outputs
+            self.refuse(f"computing the outputs at t = {self.time:g} s failed: {type(exc).__name__}: {exc}")
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if self.fault is not None:
+            self.log(f"step at t = {current_time:g} s discarded: {self.fault}", Fmi2Status.discard)
+            return False
+        if not (math.isfinite(step_size) and step_size > 0):
+            self.log(f"step size {step_size!r} s refused: must be positive", Fmi2Status.discard)
+            return False
+        if abs(current_time - self.time) > 1e-9 * max(1.0, abs(self.time)):
+            self.time = float(current_time)  # else keep our own time: it differs by round-off only
+        try:
+            self.refresh()
+            problem = self.advance(self.time, float(step_size))
+        except Exception as exc:
+            self.refuse(f"step at t = {current_time:g} s failed: {type(exc).__name__}: {exc}")
+            self.log(f"step at t = {current_time:g} s discarded: {self.fault}", Fmi2Status.discard)
+            return False
+        if problem is not None:
+            self.log(problem, Fmi2Status.discard)
+            return False
+        self.time += float(step_size)
+        return True
+
+    def _get_fmu_state(self) -> dict[str, Any]:
+        return {
+            "time": self.time,
+            "initialized": self.initialized,
+            "fault": self.fault,
+            "values": dict(self.values),
+            "model": self.snapshot(),
+        }
+
+    def _set_fmu_state(self, state: dict[str, Any]) -> None:
+        self.time = float(state["time"])
+        self.initialized = bool(state["initialized"])
+        self.fault = state["fault"]
+        self.values = dict(state["values"])
+        self.invalidate()
+        self.restore(state["model"])
+
+    # -- for subclasses ----------------------------------------------------------
+    def advance(self, t: float, h: float) -> str | None:
+        """Advance the model from t by h [s]; return None, or why the step is discarded."""
+        raise NotImplementedError
+
+    def refresh(self) -> None:
+        """Bring the outputs up to date with the inputs at ``self.time``."""
+
+    def invalidate(self) -> None:
+        """A parameter changed: forget whatever was built from the parameters."""
+
+    def snapshot(self) -> Any:
+        """The model's state beyond ``self.values``, as JSON-ready values."""
+        return None
+
+    def restore(self, state: Any) -> None:
+        """Restore a state from :meth:`snapshot`."""

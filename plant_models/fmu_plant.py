@@ -1,0 +1,86 @@
+"""WMRPlant: the robot (1) as an FMI 2.0 co-simulation slave, a thin adapter over Robot."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from pythonfmu import DefaultExperiment
+
+from plant_models.fmi_slave import GuardedSlave, finite
+from plant_models.parameters import RobotParameters
+from plant_models.robot import STATE_NAMES, STATE_UNITS, Robot
+
+_STATE_TEXT = ("position x", "position y", "heading φ", "linear velocity v", "angular velocity ω")
+
+
+class WMRPlant(GuardedSlave):
+    """The differential-drive robot of eq. (1) with actuator saturation (2).
+
+    Inputs tau1, tau2 [N·m] (commanded), w1 [N], w2 [N·m]; outputs the state x, y, phi,
+    v, omega and the applied torques tau1_applied, tau2_applied (a direct function of
+    tau1, tau2). Parameters: m, I, b, l, tau_max, the initial state x0 … omega0 and
+    the internal RK4 step. The inputs are held over each communication step.
+    """
+
+    description = "Differential-drive robot, eq. (1) of Chen et al. 2009, with actuator saturation (2)"
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=50.0, step_size=0.01)
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        p = RobotParameters()
+        self.add_parameter("m", p.m, "kg", "mass")
+        self.add_parameter("I", p.I, "kg.m2", "moment of inertia about the vertical axis")
+        self.add_parameter("b", p.b, "m", "wheel radius")
+        self.add_parameter("l", p.l, "m", "half the length of the wheel axis")
+        self.add_parameter("tau_max", p.tau_max, "N.m", "actuator limit |tau_j| <= tau_max")
+        self.add_parameter("integration_step", 1e-3, "s", "longest internal RK4 step")
+        for name, unit, text in zip(STATE_NAMES, STATE_UNITS, _STATE_TEXT, strict=True):
+            self.add_parameter(f"{name}0", 0.0, unit, f"initial {text}", check=finite)
+        self.add_input("tau1", 0.0, "N.m", "commanded torque of wheel 1")
+        self.add_input("tau2", 0.0, "N.m", "commanded torque of wheel 2")
+        self.add_input("w1", 0.0, "N", "disturbance force along the heading")
+        self.add_input("w2", 0.0, "N.m", "disturbance torque about the vertical axis")
+        for i, (name, unit, text) in enumerate(zip(STATE_NAMES, STATE_UNITS, _STATE_TEXT, strict=True)):
+            self.add_output(name, lambda i=i: float(self.robot.xi[i]), unit, text)
+        self.add_output(
+            "tau1_applied",
+            lambda: float(self.robot.tau_applied[0]),
+            "N.m",
+            "torque of wheel 1 after saturation",
+        )
+        self.add_output(
+            "tau2_applied",
+            lambda: float(self.robot.tau_applied[1]),
+            "N.m",
+            "torque of wheel 2 after saturation",
+        )
+        self._robot: Robot | None = None
+
+    @property
+    def robot(self) -> Robot:
+        """The Robot object, built from the parameters on first use."""
+        if self._robot is None:
+            v = self.values
+            params = RobotParameters(m=v["m"], I=v["I"], b=v["b"], l=v["l"], tau_max=v["tau_max"])
+            xi0 = [v[f"{name}0"] for name in STATE_NAMES]
+            self._robot = Robot(params, xi0, v["integration_step"])
+        return self._robot
+
+    def invalidate(self) -> None:
+        self._robot = None
+
+    def refresh(self) -> None:
+        v = self.values
+        self.robot.set_inputs(np.array((v["tau1"], v["tau2"])), np.array((v["w1"], v["w2"])))
+
+    def advance(self, t: float, h: float) -> str | None:
+        self.robot.do_step(h)
+        return None
+
+    def snapshot(self) -> Any:
+        return {"xi": self.robot.xi.tolist(), "time": self.robot.time}
+
+    def restore(self, state: Any) -> None:
+        self.robot.xi = np.array(state["xi"], dtype=float)
+        self.robot.time = float(state["time"])
