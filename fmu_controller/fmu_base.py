@@ -45,13 +45,22 @@ class ControllerSlave(GuardedSlave):
         self.add_output("tau1", lambda: float(self.output.tau[0]), "N.m", "commanded torque of wheel 1")
         self.add_output("tau2", lambda: float(self.output.tau[1]), "N.m", "commanded torque of wheel 2")
         for i, (name, unit, text) in enumerate(zip(STATE_NAMES, STATE_UNITS, _STATE_TEXT, strict=True)):
-            self.add_output(f"{name}_d", lambda i=i: float(self.output.xi_d[i]), unit, f"reference {text}")
+            self.add_output(
+                f"{name}_d", lambda i=i: float(self.output.xi_d[i]), unit, f"reference {text}", depends_on=()
+            )
         self.add_integer_output(
             "status",
             lambda: int(self.output.status),
             "status bits: 1 relaxed, 2 limited, 4 check (32) failed, 8 solver failed, "
             "16 low-speed guard, 32 dissipation recursion restarted",
         )
+        # The common output record (ControllerOutput): NaN or 0 where a controller has no LMI.
+        self.add_output("gamma", lambda: float(self.output.gamma), "1", "H-infinity level of the last LMI")
+        self.add_output("eps", lambda: float(self.output.eps), "1", "relaxation epsilon of the last LMI")
+        self.add_output("lyapunov_ratio", lambda: float(self.output.lyapunov_ratio), "1",
+                        "xi_e' P_k xi_e / r_c at this point")
+        self.add_output("solve_time", lambda: float(self.output.solve_time), "s",
+                        "wall time of the LMI solves at this point")
         self._controller: Controller | None = None
         self._output: ControllerOutput | None = None
         self._eval_time = -math.inf

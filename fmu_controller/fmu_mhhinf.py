@@ -41,22 +41,6 @@ class MHHinfController(ControllerSlave):
             self.add_parameter(
                 f"c{j}", weight, unit, f"performance output weight C[{j},{j}] of (7b)", check=non_negative
             )
-        self.add_output(
-            "gamma", lambda: float(self.output.gamma), "1", "H-infinity level gamma of the last solution"
-        )
-        self.add_output("eps", lambda: float(self.output.eps), "1", "relaxation epsilon of the last solution")
-        self.add_output(
-            "lyapunov_ratio",
-            lambda: float(self.output.lyapunov_ratio),
-            "1",
-            "xi_e' P_k xi_e / r_c at this point",
-        )
-        self.add_output(
-            "solve_time",
-            lambda: float(self.output.solve_time),
-            "s",
-            "wall time of the LMI solves at this point",
-        )
 
     def model_tau_max(self) -> float:
         return self.values["tau_max"]

@@ -64,6 +64,7 @@ class GuardedSlave(Fmi2Slave):
         self.units: dict[str, str] = {}
         self.values: dict[str, float] = {}
         self.parameters: set[str] = set()
+        self.dependencies: dict[str, tuple[str, ...] | None] = {}
         self.time = 0.0
         self.initialized = False
         self.fault: str | None = None
@@ -111,9 +112,15 @@ class GuardedSlave(Fmi2Slave):
         unit: str,
         description: str,
         variability: Fmi2Variability = Fmi2Variability.continuous,
+        depends_on: tuple[str, ...] | None = None,
     ) -> None:
-        """A Real output read through ``getter`` (after :meth:`refresh`)."""
+        """A Real output read through ``getter`` (after :meth:`refresh`).
+
+        ``depends_on``: the inputs it depends on at the same instant (direct feedthrough);
+        () for none, None for all (written into ModelStructure by build_fmu.py).
+        """
         self.units[name] = unit
+        self.dependencies[name] = depends_on
         self.register_variable(
             Real(
                 name,
@@ -124,8 +131,15 @@ class GuardedSlave(Fmi2Slave):
             )
         )
 
-    def add_integer_output(self, name: str, getter: Callable[[], int], description: str) -> None:
-        """A discrete Integer output."""
+    def add_integer_output(
+        self,
+        name: str,
+        getter: Callable[[], int],
+        description: str,
+        depends_on: tuple[str, ...] | None = None,
+    ) -> None:
+        """A discrete Integer output; ``depends_on`` as for :meth:`add_output`."""
+        self.dependencies[name] = depends_on
         self.register_variable(
             Integer(
                 name,

@@ -42,18 +42,20 @@ class WMRPlant(GuardedSlave):
         self.add_input("w1", 0.0, "N", "disturbance force along the heading")
         self.add_input("w2", 0.0, "N.m", "disturbance torque about the vertical axis")
         for i, (name, unit, text) in enumerate(zip(STATE_NAMES, STATE_UNITS, _STATE_TEXT, strict=True)):
-            self.add_output(name, lambda i=i: float(self.robot.xi[i]), unit, text)
+            self.add_output(name, lambda i=i: float(self.robot.xi[i]), unit, text, depends_on=())
         self.add_output(
             "tau1_applied",
             lambda: float(self.robot.tau_applied[0]),
             "N.m",
             "torque of wheel 1 after saturation",
+            depends_on=("tau1",),
         )
         self.add_output(
             "tau2_applied",
             lambda: float(self.robot.tau_applied[1]),
             "N.m",
             "torque of wheel 2 after saturation",
+            depends_on=("tau2",),
         )
         self._robot: Robot | None = None
 
