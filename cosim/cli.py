@@ -10,6 +10,7 @@ from pathlib import Path
 from cosim.scenario import ScenarioError, load_scenario
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+DEFAULT_FMU_DIR = Path("build") / "fmus"
 
 
 class Progress:
@@ -52,14 +53,29 @@ def cmd_run(args: argparse.Namespace) -> int:
     if len(set(names)) != len(names):
         repeated = ", ".join(names)
         raise ScenarioError(f"scenario names repeat ({repeated}): their results would overwrite each other")
+    fmu_dir = None
+    if args.engine == "fmu":
+        from cosim.fmu_build import BuildError, build
+        from cosim.system import fmus_needed
+
+        fmu_dir = args.fmu_dir
+        try:
+            build(
+                fmus_needed(scenarios),
+                fmu_dir,
+                log=(lambda _msg: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr)),
+            )
+        except BuildError as exc:
+            print(f"wmr-cosim: building the FMUs failed: {exc}", file=sys.stderr)
+            return EXIT_FAILED
     for scenario, out_dir in zip(scenarios, _out_dirs(names, args.out), strict=True):
         progress = Progress(scenario.name, enabled=not args.quiet)
         try:
-            metrics = run_scenario(scenario, out_dir, figures=not args.no_figures, progress=progress)
+            metrics = run_scenario(scenario, out_dir, args.engine, fmu_dir, not args.no_figures, progress)
         finally:
             progress.close()
         if not args.quiet:
-            print(f"== {scenario.name} ({scenario.controller.kind}, engine python) -> {out_dir}")
+            print(f"== {scenario.name} ({scenario.controller.kind}, engine {args.engine}) -> {out_dir}")
             print(format_summary(metrics))
     return EXIT_OK
 
@@ -72,11 +88,25 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run one or more scenario files and write results, metrics and figures")
     run.add_argument("scenarios", nargs="+", type=Path, metavar="SCENARIO", help="scenario TOML file(s)")
-    run.add_argument("--engine", choices=["python"], default="python",
-                     help="python: the controller and robot objects in-process (no FMU engine yet)")
-    run.add_argument("--out", type=Path, default=None,
-                     help="results folder (one scenario) or parent of one folder per scenario "
-                     "(default results/)")
+    run.add_argument(
+        "--engine",
+        choices=["fmu", "python"],
+        default="fmu",
+        help="fmu (default): co-simulate the FMUs with fmpy, building missing or stale ones first; "
+        "python: the same objects in-process",
+    )
+    run.add_argument(
+        "--fmu-dir",
+        type=Path,
+        default=DEFAULT_FMU_DIR,
+        help="where the FMUs are built and found (default build/fmus)",
+    )
+    run.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="results folder (one scenario) or parent of one folder per scenario (default results/)",
+    )
     run.add_argument("--no-figures", action="store_true", help="write results.csv and metrics.json only")
     run.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
     run.set_defaults(func=cmd_run)

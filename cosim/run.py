@@ -8,9 +8,11 @@ from pathlib import Path
 import numpy as np
 
 from cosim.engine import RunStatistics, run_python
+from cosim.master import MasterError
 from cosim.metrics import compute_metrics
 from cosim.results import COLUMNS, ResultsWriter
 from cosim.scenario import Scenario
+from cosim.system import run_fmu
 from fmu_controller.config import MHHinfConfig
 
 
@@ -55,31 +57,48 @@ def scenario_metrics(
     return metrics
 
 
+ENGINES = ("fmu", "python")
+
+
 def run_scenario(
     scenario: Scenario,
     out_dir: Path,
+    engine: str = "python",
+    fmu_dir: Path | None = None,
     figures: bool = True,
     progress: Callable[[float], None] | None = None,
 ) -> dict:
-    """Run ``scenario`` with the Python engine into ``out_dir``; returns its metrics.
+    """Run ``scenario`` into ``out_dir`` with the ``engine`` "python" or "fmu"; returns its metrics.
 
-    ``out_dir`` is replaced as a whole when the run ends; a run that raises leaves a
-    folder whose metrics.json says ``"complete": false`` and the rows up to the error.
+    ``fmu_dir`` holds the built FMUs (for "fmu"). ``out_dir`` is replaced as a whole when
+    the run ends; a run that fails leaves a folder whose metrics.json says
+    ``"complete": false``, the error, and for an FMU, which one and when, with every
+    row up to the failure.
     """
     from cosim.plots import write_figures  # matplotlib only when figures are made
 
     recorder = ColumnRecorder()
     writer = ResultsWriter(out_dir)
+    observers = (writer.add_row, recorder)
     try:
-        stats = run_python(scenario, observers=(writer.add_row, recorder), progress=progress)
+        if engine == "fmu":
+            assert fmu_dir is not None, "the fmu engine needs the folder of the built FMUs"
+            stats = run_fmu(scenario, fmu_dir, observers=observers, progress=progress)
+        else:
+            stats = run_python(scenario, observers=observers, progress=progress)
     except BaseException as exc:
-        writer.abort({"scenario": scenario.name, "engine": "python"}, error=f"{type(exc).__name__}: {exc}")
+        failure: dict[str, object] = {"scenario": scenario.name, "engine": engine}
+        if isinstance(exc, MasterError):
+            failure.update(failed_fmu=exc.instance, failed_at=exc.time)
+        writer.abort(failure, error=f"{type(exc).__name__}: {exc}")
         raise
     columns = recorder.columns()
-    metrics = scenario_metrics(scenario, columns, stats, "python")
+    metrics = scenario_metrics(scenario, columns, stats, engine)
     draw = None
     if figures:
+
         def draw(folder: Path) -> None:
             write_figures(columns, folder, scenario.plant.robot.tau_max, scenario.name)
+
     writer.commit(metrics, figures=draw)
     return metrics

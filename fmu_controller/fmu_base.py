@@ -57,10 +57,24 @@ class ControllerSlave(GuardedSlave):
         # The common output record (ControllerOutput): NaN or 0 where a controller has no LMI.
         self.add_output("gamma", lambda: float(self.output.gamma), "1", "H-infinity level of the last LMI")
         self.add_output("eps", lambda: float(self.output.eps), "1", "relaxation epsilon of the last LMI")
-        self.add_output("lyapunov_ratio", lambda: float(self.output.lyapunov_ratio), "1",
-                        "xi_e' P_k xi_e / r_c at this point")
-        self.add_output("solve_time", lambda: float(self.output.solve_time), "s",
-                        "wall time of the LMI solves at this point")
+        self.add_output(
+            "lyapunov_ratio",
+            lambda: float(self.output.lyapunov_ratio),
+            "1",
+            "xi_e' P_k xi_e / r_c at this point",
+        )
+        self.add_output(
+            "solve_time",
+            lambda: float(self.output.solve_time),
+            "s",
+            "wall time of the LMI solves at this point",
+        )
+        self.add_integer_output("solves", lambda: int(self.output.solves), "LMI solves at this point")
+        self.add_integer_output(
+            "iterations",
+            lambda: int(self.output.iterations),
+            "solver iterations at this point, summed over its LMI solves",
+        )
         self._controller: Controller | None = None
         self._output: ControllerOutput | None = None
         self._eval_time = -math.inf

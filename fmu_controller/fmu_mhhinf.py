@@ -41,6 +41,14 @@ class MHHinfController(ControllerSlave):
             self.add_parameter(
                 f"c{j}", weight, unit, f"performance output weight C[{j},{j}] of (7b)", check=non_negative
             )
+        self.add_integer_parameter(
+            "umax_grid", c.umax_grid, "points on [t_k, t_k + Ts] for the minimum of (13)", 2
+        )
+        self.add_parameter("lmi_margin", c.lmi_margin, "1", "margin of the strict inequalities of (31)")
+        self.add_parameter("eps_margin", c.eps_margin, "1", "relative slack on the least feasible r")
+        self.add_parameter(
+            "check_tol", c.check_tol, "1", "tolerance of the eigenvalue check of each solution"
+        )
 
     def model_tau_max(self) -> float:
         return self.values["tau_max"]
@@ -54,6 +62,10 @@ class MHHinfController(ControllerSlave):
             q2=v["q2"],
             tau_max=v["tau_max"],
             c_weights=tuple(v[f"c{j}"] for j in range(1, 6)),
+            umax_grid=int(v["umax_grid"]),
+            lmi_margin=v["lmi_margin"],
+            eps_margin=v["eps_margin"],
+            check_tol=v["check_tol"],
         )
 
     def make_controller(self) -> MovingHorizonHinf:

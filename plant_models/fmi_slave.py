@@ -105,6 +105,25 @@ class GuardedSlave(Fmi2Slave):
         """A fixed Real parameter, checked with ``check`` (positive by default)."""
         self._add(name, start, unit, description, Fmi2Causality.parameter, Fmi2Variability.fixed, check)
 
+    def add_integer_parameter(self, name: str, start: int, description: str, minimum: int) -> None:
+        """A fixed Integer parameter, at least ``minimum``; its value is kept in ``values`` as a float."""
+        self.values[name] = float(start)
+        self.parameters.add(name)
+
+        def check(value: float) -> str | None:
+            return None if value >= minimum else f"must be an integer ≥ {minimum}"
+
+        self.register_variable(
+            Integer(
+                name,
+                causality=Fmi2Causality.parameter,
+                variability=Fmi2Variability.fixed,
+                description=description,
+                getter=lambda: int(self.values[name]),
+                setter=lambda v: self._set(name, float(int(v)), check),
+            )
+        )
+
     def add_output(
         self,
         name: str,

@@ -33,7 +33,7 @@ def test_run_writes_results_metrics_and_figures(tmp_path: Path, capsys) -> None:
     scenario = tmp_path / "short.toml"
     scenario.write_text(SHORT)
     out = tmp_path / "out"
-    assert main(["run", str(scenario), "--out", str(out)]) == 0
+    assert main(["run", str(scenario), "--engine", "python", "--out", str(out)]) == 0
     names = sorted(p.name for p in out.iterdir())
     assert names == ["fig3_trajectory.png", "fig4_errors_torques.png", "fig5_gamma_lyapunov.png",
                      "metrics.json", "results.csv"]
@@ -49,7 +49,8 @@ def test_same_scenario_twice_gives_identical_results(tmp_path: Path) -> None:
     scenario = tmp_path / "short.toml"
     scenario.write_text(SHORT)
     for name in ("a", "b"):
-        assert main(["run", str(scenario), "--out", str(tmp_path / name), "--quiet", "--no-figures"]) == 0
+        assert main(["run", str(scenario), "--engine", "python", "--out", str(tmp_path / name), "--quiet",
+                     "--no-figures"]) == 0
     a, b = read_results(tmp_path / "a"), read_results(tmp_path / "b")
     for name in a:
         if name != "controller.solve_time":

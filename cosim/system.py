@@ -1,0 +1,133 @@
+"""A scenario as a co-simulation of the project's FMUs: slaves, parameters, connections.
+
+The paper's loop is two slaves, ``plant`` (WMRPlant.fmu, at the base step) and
+``controller`` (MHHinfController.fmu or DFLController.fmu, at the controller's step):
+
+    plant.x, y, phi, v, omega → controller.x, y, phi, v, omega
+    controller.tau1, tau2     → plant.tau1, tau2
+    scenario disturbances     → plant.w1, w2          (manipulators)
+
+Every row records the columns of :data:`cosim.results.COLUMNS`, the reference ξ_d(t)
+computed from the scenario's ``[reference]`` as the Python engine does.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from cosim.engine import RunStatistics, initial_state, make_reference
+from cosim.fmi import Slave
+from cosim.master import Connection, Execution, Member
+from cosim.results import COLUMNS
+from cosim.scenario import Scenario
+from fmu_controller.config import DFLConfig, MHHinfConfig
+from plant_models.robot import STATE_NAMES
+
+#: The model name (and file stem) of the FMU for the plant and for each controller kind.
+FMU_NAMES = {"plant": "WMRPlant", "mh_hinf": "MHHinfController", "dfl": "DFLController"}
+
+
+def fmus_needed(scenarios: Sequence[Scenario]) -> list[str]:
+    """Model names of the FMUs the scenarios run on."""
+    return ["WMRPlant", *sorted({FMU_NAMES[s.controller.kind] for s in scenarios})]
+
+
+def plant_parameters(scenario: Scenario, xi0: Sequence[float]) -> dict[str, float]:
+    """WMRPlant's parameters for the scenario's robot and initial state ξ(0)."""
+    r = scenario.plant.robot
+    params = {
+        "m": r.m,
+        "I": r.I,
+        "b": r.b,
+        "l": r.l,
+        "tau_max": r.tau_max,
+        "integration_step": scenario.plant.integration_step,
+    }
+    params.update({f"{name}0": float(x) for name, x in zip(STATE_NAMES, xi0, strict=True)})
+    return params
+
+
+def controller_parameters(scenario: Scenario) -> dict[str, float]:
+    """The controller FMU's parameters: its model, the reference, and its tuning."""
+    spec = scenario.controller
+    model = spec.model
+    params = {"m": model.m, "I": model.I, "b": model.b, "l": model.l, **scenario.reference.params}
+    config = spec.config
+    if isinstance(config, MHHinfConfig):
+        params.update(
+            Ts=config.Ts,
+            r_c=config.r_c,
+            q1=config.q1,
+            q2=config.q2,
+            tau_max=config.tau_max,
+            umax_grid=config.umax_grid,
+            lmi_margin=config.lmi_margin,
+            eps_margin=config.eps_margin,
+            check_tol=config.check_tol,
+        )
+        params.update({f"c{j}": c for j, c in enumerate(config.c_weights, start=1)})
+    elif isinstance(config, DFLConfig):
+        params.update(k_a=config.k_a, k_p=config.k_p, k_d=config.k_d, v_min=config.v_min)
+    return params
+
+
+def build_execution(scenario: Scenario, fmu_dir: Path) -> tuple[Execution, Callable[[float], list[float]]]:
+    """The execution of ``scenario`` on the FMUs in ``fmu_dir``, and the reference columns."""
+    if scenario.reference.kind != "eight":
+        raise ValueError(
+            f"the FMUs implement the eight-shaped reference only, not {scenario.reference.kind!r}"
+        )
+    reference = make_reference(scenario.reference, scenario.controller.model)
+    plant = Slave(fmu_dir / f"{FMU_NAMES['plant']}.fmu", "plant")
+    controller = Slave(fmu_dir / f"{FMU_NAMES[scenario.controller.kind]}.fmu", "controller")
+    members = {
+        "plant": Member(plant, 1, plant_parameters(scenario, initial_state(scenario, reference))),
+        "controller": Member(
+            controller, round(scenario.controller.step / scenario.step), controller_parameters(scenario)
+        ),
+    }
+    connections = [Connection("plant", s, "controller", s) for s in STATE_NAMES]
+    connections += [Connection("controller", f"tau{j}", "plant", f"tau{j}") for j in (1, 2)]
+    signals: dict[str, list] = {"w1": [], "w2": []}
+    for d in scenario.disturbances:
+        signals[d.input].append(d.signal)
+    manipulators = {
+        ("plant", w): (lambda t, _value, sigs=tuple(sigs): float(sum(s.value(t) for s in sigs)))
+        for w, sigs in signals.items()
+    }
+    recorded = [tuple(c.split(".", 1)) for c in COLUMNS[1:] if not c.startswith("reference.")]
+    execution = Execution(scenario.step, members, connections, manipulators, recorded)  # type: ignore[arg-type]
+
+    def reference_columns(t: float) -> list[float]:
+        return [float(x) for x in reference.at(t)[0]]
+
+    return execution, reference_columns
+
+
+def run_fmu(
+    scenario: Scenario,
+    fmu_dir: Path,
+    observers: Sequence[Callable[[Sequence[float]], None]] = (),
+    progress: Callable[[float], None] | None = None,
+) -> RunStatistics:
+    """Co-simulate ``scenario`` through the FMUs in ``fmu_dir``; rows go to the observers."""
+    execution, reference_columns = build_execution(scenario, fmu_dir)
+    stats = RunStatistics()
+    every = execution.members["controller"].every
+    counts: list[Callable[[Sequence[float]], None]] = []
+    i_solve = 1 + execution.recorded.index(("controller", "solve_time"))
+
+    def count(row: Sequence[float]) -> None:
+        n = round(row[0] / scenario.step)
+        if n % every == 0 and row[i_solve] > 0:
+            stats.solve_times.append(row[i_solve])
+
+    counts.append(count)
+    start = time.perf_counter()
+    execution.run(scenario.stop_time, [*observers, *counts], reference_columns, progress)
+    stats.wall_time = time.perf_counter() - start
+    stats.controller_time = execution.members["controller"].time_in_calls
+    stats.plant_time = execution.members["plant"].time_in_calls
+    return stats
