@@ -8,6 +8,9 @@ call, and keeps what the FMU logged, so that the master can report it.
 from __future__ import annotations
 
 import contextlib
+import hashlib
+import shutil
+import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,6 +27,28 @@ from fmpy.fmi2 import (
 from fmpy.model_description import ModelDescription, ScalarVariable
 
 STATUS_NAMES = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
+
+
+def extracted(path: Path) -> str:
+    """The FMU extracted once into ``<its folder>/.extracted/<name>-<content hash>/``.
+
+    Kept, not deleted after use: pythonfmu FMUs of one build share their vendored package
+    in the interpreter's module table, imported from the folder of the first one loaded,
+    so those folders must outlive every instance of the process. Keyed by content, a
+    rebuilt FMU gets a new folder.
+    """
+    path = path.resolve()
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()[:12]
+    target = path.parent / ".extracted" / f"{path.stem}-{digest}"
+    if not target.is_dir():
+        target.parent.mkdir(parents=True, exist_ok=True)
+        partial = Path(tempfile.mkdtemp(prefix=f".{path.stem}-", dir=target.parent))
+        extract(str(path), str(partial))
+        try:
+            partial.rename(target)
+        except OSError:  # another process got there first
+            shutil.rmtree(partial, ignore_errors=True)
+    return str(target)
 
 
 @dataclass(frozen=True)
@@ -60,7 +85,7 @@ class Slave:
         if self.description.fmiVersion != "2.0" or self.description.coSimulation is None:
             raise ValueError(f"{self.path}: not an FMI 2.0 co-simulation FMU")
         self.variables: dict[str, ScalarVariable] = {v.name: v for v in self.description.modelVariables}
-        self.unzip_dir = unzip_dir or extract(str(self.path))
+        self.unzip_dir = unzip_dir or extracted(self.path)
         self.log: list[LogEntry] = []
         self._callbacks = fmi2CallbackFunctions()
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._on_log)

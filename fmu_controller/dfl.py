@@ -38,23 +38,26 @@ class DFLController:
     Satisfies :class:`fmu_controller.base.Controller`.
     """
 
-    def __init__(self, config: DFLConfig, reference: FlatReference, model: RobotParameters) -> None:
+    def __init__(
+        self, config: DFLConfig, reference: FlatReference, model: RobotParameters, start_time: float = 0.0
+    ) -> None:
         self.config = config
         self.reference = reference
         self.model = model
+        self.start_time = float(start_time)
         self._eta0 = self._initial_eta()
         self.reset()
 
     def _initial_eta(self) -> float:
-        """η(0) = s1(0) = τ1_d(0) + τ2_d(0) of the reference, eq. (33) [N·m]."""
-        _, u_d = self.reference.at(0.0)
+        """η(t0) = s1(t0) = τ1_d(t0) + τ2_d(t0) of the reference, eq. (33) [N·m]."""
+        _, u_d = self.reference.at(self.start_time)
         return float(u_d[0] + u_d[1])
 
     def reset(self) -> None:
-        """η = s1(0), time = 0, and no held η̇ (the next call advances nothing)."""
+        """η = s1(t0), time = t0, and no held η̇ (the next call advances nothing)."""
         self._eta = self._eta0
         self._eta_dot = 0.0
-        self._time = 0.0
+        self._time = self.start_time
         self._started = False
 
     def get_state(self) -> dict[str, float]:

@@ -33,7 +33,7 @@ class DFLController(ControllerSlave):
     def make_controller(self) -> DFLLaw:
         v = self.values
         config = DFLConfig(k_a=v["k_a"], k_p=v["k_p"], k_d=v["k_d"], v_min=v["v_min"])
-        return DFLLaw(config, self.reference(), self.model())
+        return DFLLaw(config, self.reference(), self.model(), self.start_time)
 
     def advance(self, t: float, h: float) -> str | None:
         return None

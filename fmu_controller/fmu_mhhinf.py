@@ -69,7 +69,7 @@ class MHHinfController(ControllerSlave):
         )
 
     def make_controller(self) -> MovingHorizonHinf:
-        return MovingHorizonHinf(self.config(), self.reference(), self.model())
+        return MovingHorizonHinf(self.config(), self.reference(), self.model(), self.start_time)
 
     def advance(self, t: float, h: float) -> str | None:
         controller = self.controller

@@ -65,14 +65,18 @@ class MovingHorizonHinf:
         config: tuning of (31) and Algorithm 1.
         reference: the flat reference ξ_d(t), u_d(t) of (33).
         model: the robot parameters of the prediction model (8).
+        start_time: t_0, the first sampling instant [s].
 
     Call :meth:`evaluate` at communication points that include every sampling
     instant k·Ts; it solves (31) once per instant (a repeated call at the same
     instant reuses the result) and applies (16) in between.
     """
 
-    def __init__(self, config: MHHinfConfig, reference: FlatReference, model: RobotParameters) -> None:
+    def __init__(
+        self, config: MHHinfConfig, reference: FlatReference, model: RobotParameters, start_time: float = 0.0
+    ) -> None:
         self.config = config
+        self.start_time = float(start_time)
         self.reference = reference
         self.model = model
         self.lmi = HinfLMI(
@@ -121,8 +125,8 @@ class MovingHorizonHinf:
 
     # -- timing --------------------------------------------------------------
     def next_sample_time(self) -> float:
-        """t_k of the next sampling instant [s]."""
-        return self.k * self.config.Ts
+        """t_k = t_0 + k·Ts of the next sampling instant [s]."""
+        return self.start_time + self.k * self.config.Ts
 
     def _is_sampling_instant(self, t: float) -> bool:
         t_k = self.next_sample_time()

@@ -65,7 +65,7 @@ class GuardedSlave(Fmi2Slave):
         self.values: dict[str, float] = {}
         self.parameters: set[str] = set()
         self.dependencies: dict[str, tuple[str, ...] | None] = {}
-        self.time = 0.0
+        self.time = self.start_time = 0.0
         self.initialized = False
         self.fault: str | None = None
 
@@ -191,7 +191,8 @@ class GuardedSlave(Fmi2Slave):
 
     # -- FMI calls -------------------------------------------------------------
     def setup_experiment(self, start_time: float, *args: Any) -> None:
-        self.time = float(start_time)
+        self.time = self.start_time = float(start_time)
+        self.invalidate()
 
     def exit_initialization_mode(self) -> None:
         self.initialized = True
@@ -237,6 +238,7 @@ class GuardedSlave(Fmi2Slave):
     def _get_fmu_state(self) -> dict[str, Any]:
         return {
             "time": self.time,
+            "start_time": self.start_time,
             "initialized": self.initialized,
             "fault": self.fault,
             "values": dict(self.values),
@@ -245,6 +247,7 @@ class GuardedSlave(Fmi2Slave):
 
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
         self.time = float(state["time"])
+        self.start_time = float(state["start_time"])
         self.initialized = bool(state["initialized"])
         self.fault = state["fault"]
         self.values = dict(state["values"])

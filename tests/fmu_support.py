@@ -11,7 +11,6 @@ alive when the interpreter exits can crash it).
 from __future__ import annotations
 
 import shutil
-import tempfile
 from collections.abc import Iterable, Mapping
 from ctypes import byref
 from pathlib import Path
@@ -47,15 +46,32 @@ def built_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     return {path.stem: path for path in paths}
 
 
+_EXTRACTED: dict[Path, Path] = {}
+
+
+def extracted(path: Path | str) -> Path:
+    """The folder ``path`` is extracted into: ``<path without .fmu>.unzipped`` beside it, once per process.
+
+    The folders are kept: the FMUs of one build share their vendored package (one
+    ``wmr_<hash>`` in the interpreter's module table), imported from the folder of whichever
+    FMU was instantiated first, so that folder must outlive every instance of the process.
+    """
+    path = Path(path).resolve()
+    if path not in _EXTRACTED:
+        target = path.with_suffix(".unzipped")
+        shutil.rmtree(target, ignore_errors=True)
+        _EXTRACTED[path] = Path(extract(str(path), target))
+    return _EXTRACTED[path]
+
+
 class Slave:
     """One instance of a co-simulation FMU through fmpy, freed by :meth:`close` (or ``with``).
 
     Args:
         path: the .fmu file.
         name: the instance name.
-        unzip_dir: a folder the FMU is already extracted into (shared by several instances,
-            so that they share one loaded library); by default the FMU is extracted into a
-            folder of this instance's own, removed by :meth:`close`.
+        unzip_dir: the folder the FMU is extracted into; by default :func:`extracted`,
+            one folder per .fmu file for the whole process (shared by its instances).
         logging_on: the loggingOn argument of fmi2Instantiate.
     """
 
@@ -65,8 +81,7 @@ class Slave:
     ) -> None:
         self.md = read_model_description(str(path))
         self.variables = {v.name: v for v in self.md.modelVariables}
-        self._own_dir = unzip_dir is None
-        self.unzip_dir = str(extract(str(path)) if unzip_dir is None else unzip_dir)
+        self.unzip_dir = str(extracted(path) if unzip_dir is None else unzip_dir)
         self.messages: list[tuple[int, str]] = []
         self._callbacks = fmi2CallbackFunctions()
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
@@ -87,7 +102,6 @@ class Slave:
         except BaseException:
             self.fmu.freeLibrary()
             self.fmu = None
-            self._remove_dir()
             raise
         self.time = 0.0
 
@@ -125,12 +139,6 @@ class Slave:
                 pass
             finally:
                 fmu.freeInstance()
-        self._remove_dir()
-
-    def _remove_dir(self) -> None:
-        if self._own_dir:
-            shutil.rmtree(self.unzip_dir, ignore_errors=True)
-            self._own_dir = False
 
     def __enter__(self) -> Slave:
         return self
@@ -172,12 +180,17 @@ class Slave:
         return dict(zip(names, self.get_many(names), strict=True))
 
     def set(self, values: Mapping[str, float] | None = None, **kwargs: float) -> None:
-        """Set Real variables by name: ``set({"x": 1.0})`` or ``set(x=1.0)``."""
+        """Set Real or Integer variables by name: ``set({"x": 1.0})`` or ``set(x=1.0)``."""
         assert self.fmu is not None
         items = {**(values or {}), **kwargs}
-        if items:
-            self.fmu.setReal([self.variables[n].valueReference for n in items], [float(v) for v in
-                                                                              items.values()])
+        reals = {n: float(v) for n, v in items.items() if self.variables[n].type == "Real"}
+        ints = {n: int(v) for n, v in items.items() if self.variables[n].type == "Integer"}
+        if len(reals) + len(ints) != len(items):
+            raise TypeError(f"only Real and Integer variables can be set: {sorted(items)}")
+        if reals:
+            self.fmu.setReal([self.variables[n].valueReference for n in reals], list(reals.values()))
+        if ints:
+            self.fmu.setInteger([self.variables[n].valueReference for n in ints], list(ints.values()))
 
     # -- stepping ----------------------------------------------------------------------
     @staticmethod
@@ -200,7 +213,3 @@ class Slave:
         """One doStep of ``h`` from this wrapper's current time."""
         return self.do_step(self.time, h)
 
-
-def scratch_dir() -> Path:
-    """A fresh temporary folder (the caller removes it)."""
-    return Path(tempfile.mkdtemp(prefix="fmu_test_"))

@@ -1,0 +1,48 @@
+"""Two engines, one answer: the FMU co-simulation equals the in-process Python engine."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim.engine import run_python
+from cosim.run import ColumnRecorder
+from cosim.scenario import load_scenario
+from cosim.system import run_fmu
+from tests.conftest import SCENARIOS
+from tests.fmu_support import built_fmus  # noqa: F401 - the session fixture
+
+#: Columns that are not results: wall-clock time.
+TIMING = {"controller.solve_time"}
+
+
+def columns(scenario_file: Path, fmu_dir: Path | None) -> dict[str, np.ndarray]:
+    scenario = load_scenario(scenario_file)
+    recorder = ColumnRecorder()
+    if fmu_dir is None:
+        run_python(scenario, observers=(recorder,))
+    else:
+        run_fmu(scenario, fmu_dir, observers=(recorder,))
+    return recorder.columns()
+
+
+@pytest.mark.parametrize("scenario_file", sorted(SCENARIOS.glob("*.toml")), ids=lambda p: p.stem)
+def test_fmu_engine_equals_python_engine(scenario_file: Path, built_fmus: dict[str, Path]) -> None:  # noqa: F811
+    fmu_dir = next(iter(built_fmus.values())).parent
+    fmu, py = columns(scenario_file, fmu_dir), columns(scenario_file, None)
+    assert list(fmu) == list(py)
+    kind = load_scenario(scenario_file).controller.kind
+    for name in fmu:
+        if name in TIMING:
+            continue
+        if kind == "mh_hinf":
+            # sampling instants are evaluated at k·Ts in both engines: identical to the bit
+            assert np.array_equal(fmu[name], py[name], equal_nan=True), name
+        else:
+            # the DFL integrates η over time differences that differ by round-off between the
+            # FMU's accumulated clock and the engine's n·h
+            assert np.allclose(fmu[name], py[name], rtol=0, atol=1e-9, equal_nan=True), name
+    solved = fmu["controller.solve_time"] > 0
+    assert np.array_equal(solved, py["controller.solve_time"] > 0)
