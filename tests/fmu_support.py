@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import shutil
 from collections.abc import Iterable, Mapping
-from ctypes import byref
 from pathlib import Path
 from typing import Any
 
@@ -87,12 +86,9 @@ class Slave:
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(_calloc)
         self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(_free)
-        try:  # formats printf-style messages as fmpy's own callbacks do
-            from fmpy.logging import addLoggerProxy
-
-            addLoggerProxy(byref(self._callbacks))
-        except Exception:  # pragma: no cover - the proxy is optional
-            pass
+        # No fmpy.logging.addLoggerProxy: its printf formatting keeps the Python logger in one
+        # global slot, so with two instances alive every message would reach the newest one.
+        # pythonfmu passes each message as the format string, so it arrives whole without it.
         self.fmu: FMU2Slave | None = FMU2Slave(
             guid=self.md.guid, unzipDirectory=self.unzip_dir,
             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name,

@@ -506,7 +506,8 @@ def test_instantiate_and_free_20_times_in_a_subprocess(built_fmus, tmp_path):
         [sys.executable, "-c", _SUBPROCESS, str(tmp_path), *paths],
         cwd=ROOT, capture_output=True, text=True, timeout=120, env={**os.environ, "PYTHONPATH": str(ROOT)},
     )
-    assert proc.returncode == 0, f"return code {proc.returncode}: {proc.stdout[-500:]} {proc.stderr[-2000:]}"
+    where = "at exit, after every instance was freed" if "done" in proc.stdout else "while running"
+    assert proc.returncode == 0, f"return code {proc.returncode} {where}: {proc.stderr[-2000:]}"
     assert proc.stdout.strip() == "done"
 
 
@@ -562,6 +563,17 @@ def test_nonfinite_input_refused(built_fmus, name, variable, value):
         assert s.do_step(2 * h, h) == DISCARD
         assert any(names_variable(m, variable) for st, m in s.messages[n_logged:] if st >= DISCARD)
         assert same(s.outputs(), before)
+
+
+def test_messages_reach_the_instance_that_logged_them(built_fmus):
+    with open_instance(built_fmus, "WMRPlant", "a") as a, open_instance(built_fmus, "WMRPlant", "b") as b:
+        a.set(tau1=math.inf)
+        b.set(w1=math.nan)
+        assert len(a.logged(ERROR)) == 1 and names_variable(a.logged(ERROR)[0], "tau1")
+        assert len(b.logged(ERROR)) == 1 and names_variable(b.logged(ERROR)[0], "w1")
+        assert b.step(0.01) == a.step(0.01) == DISCARD
+        assert not any(names_variable(m, "w1") for m in a.logged())
+        assert not any(names_variable(m, "tau1") for m in b.logged())
 
 
 @pytest.mark.parametrize(
