@@ -23,13 +23,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cosim.scenario import ControllerSpec, ReferenceSpec, Scenario
+from cosim.wiring import default_links
 from fmu_controller.base import Controller, ControllerOutput
 from fmu_controller.config import DFLConfig, MHHinfConfig
 from fmu_controller.dfl import DFLController
 from fmu_controller.mh_hinf import MovingHorizonHinf
 from fmu_controller.reference import EightReference, FlatReference
 from plant_models.parameters import RobotParameters
-from plant_models.robot import Robot
+from plant_models.robot import STATE_NAMES, Robot
 
 #: An observer receives each recorded row, in the order of ``cosim.results.COLUMNS``.
 Observer = Callable[[Sequence[float]], None]
@@ -84,9 +85,20 @@ def record(
 ) -> list[float]:
     """One row in the order of ``cosim.results.COLUMNS``; ``xi_d`` is the reference at t, (5,)."""
     return [
-        t, *robot.xi, *robot.tau_cmd, *robot.w, *robot.tau_applied,
-        *xi_meas, *out.tau, out.gamma, out.eps, out.lyapunov_ratio, *out.xi_d,
-        out.status, out.solve_time, *xi_d,
+        t,
+        *robot.xi,
+        *robot.tau_cmd,
+        *robot.w,
+        *robot.tau_applied,
+        *xi_meas,
+        *out.tau,
+        out.gamma,
+        out.eps,
+        out.lyapunov_ratio,
+        *out.xi_d,
+        out.status,
+        out.solve_time,
+        *xi_d,
     ]
 
 
@@ -119,9 +131,17 @@ def run_python(
     ``objects`` (optional) are the objects to run, from :func:`build_objects`, for a
     caller that inspects them afterwards.
     """
+    if scenario.fmus or set(scenario.links) != set(default_links()):
+        raise ValueError(
+            f"{scenario.path}: the python engine runs the plant and controller objects only; "
+            "this scenario adds FMUs or connections: use --engine fmu"
+        )
     h = scenario.step
     n_steps = round(scenario.stop_time / h)
     ctrl_every = round(scenario.controller.step / h)
+    manipulators = scenario.manipulators()
+    meas = [manipulators.get(("controller", name)) for name in STATE_NAMES]
+    actuation = [manipulators.get(("plant", name)) for name in ("tau1", "tau2", "w1", "w2")]
     loop = objects if objects is not None else build_objects(scenario)
     reference, controller, robot = loop.reference, loop.controller, loop.robot
     stats = RunStatistics()
@@ -131,9 +151,8 @@ def run_python(
     start = time.perf_counter()
     for n in range(n_steps + 1):
         t = n * h
-        w = scenario.disturbance(t)
-        if n % ctrl_every == 0:
-            xi_meas = robot.xi.copy()
+        if n % ctrl_every == 0:  # the controller's communication point: its inputs, manipulated
+            xi_meas = np.array([x if m is None else m(t, x) for x, m in zip(robot.xi, meas, strict=True)])
             c0 = time.perf_counter()
             out = controller.evaluate(t, xi_meas)
             stats.controller_time += time.perf_counter() - c0
@@ -142,7 +161,9 @@ def run_python(
                 stats.iterations += out.iterations
                 stats.solve_times.append(out.solve_time)
         assert out is not None
-        robot.set_inputs(out.tau, w)
+        u = [*out.tau, None, None]  # tau1, tau2 from the controller; w1, w2 unconnected
+        u = [(0.0 if x is None else x) if m is None else m(t, x) for x, m in zip(u, actuation, strict=True)]
+        robot.set_inputs(np.array(u[:2]), np.array(u[2:]))
         row = record(t, robot, xi_meas, out, reference.at(t)[0])
         for observer in observers:
             observer(row)

@@ -12,7 +12,7 @@ from cosim.master import MasterError
 from cosim.metrics import compute_metrics
 from cosim.results import COLUMNS, ResultsWriter
 from cosim.scenario import Scenario
-from cosim.system import run_fmu
+from cosim.system import recorded_columns, run_fmu
 from fmu_controller.config import MHHinfConfig
 
 
@@ -77,8 +77,9 @@ def run_scenario(
     """
     from cosim.plots import write_figures  # matplotlib only when figures are made
 
-    recorder = ColumnRecorder()
-    writer = ResultsWriter(out_dir)
+    columns_recorded = recorded_columns(scenario) if engine == "fmu" else list(COLUMNS)
+    recorder = ColumnRecorder(columns_recorded)
+    writer = ResultsWriter(out_dir, columns_recorded)
     observers = (writer.add_row, recorder)
     try:
         if engine == "fmu":

@@ -18,8 +18,10 @@ from typing import Any
 
 import numpy as np
 
+from cosim.manipulators import InputManipulator
 from cosim.signals import SIGNAL_KINDS, Signal, TableSignal, make_signal
 from cosim.toml_table import MULTIPLE_TOL, ScenarioError, Table, describe, is_multiple, read_toml
+from cosim.wiring import EventSpec, FMUSpec, Link, Wiring
 
 __all__ = ["MULTIPLE_TOL", "Scenario", "ScenarioError", "load_scenario"]
 from fmu_controller.config import DFL_GAIN_SETS, DFLConfig, MHHinfConfig
@@ -97,13 +99,15 @@ class ControllerSpec:
 
 @dataclass(frozen=True)
 class Disturbance:
-    """A signal added to one disturbance input.
+    """A signal added to one input of one instance.
 
     Attributes:
-        input: "w1" [N] or "w2" [N·m].
+        instance: the instance ("plant", "controller" or an added FMU's name).
+        input: the input, e.g. "w1" [N] or "w2" [N·m] of the plant.
         signal: the signal, in the unit of the input.
     """
 
+    instance: str
     input: str
     signal: Signal
 
@@ -150,13 +154,30 @@ class Scenario:
     controller: ControllerSpec
     disturbances: tuple[Disturbance, ...]
     windows: tuple[MetricWindow, ...]
+    fmus: tuple[FMUSpec, ...] = ()
+    links: tuple[Link, ...] = ()
+    events: tuple[EventSpec, ...] = ()
 
     def disturbance(self, t: float) -> np.ndarray:
-        """(2,) disturbance [w1 N, w2 N·m] at time ``t`` [s]: the sum of the signals on each input."""
+        """(2,) signals on the plant's [w1 N, w2 N·m] at time ``t`` [s] (events not included)."""
         w = np.zeros(len(INPUTS))
         for item in self.disturbances:
-            w[INPUTS.index(item.input)] += item.signal.value(t)
+            if item.instance == "plant" and item.input in INPUTS:
+                w[INPUTS.index(item.input)] += item.signal.value(t)
         return w
+
+    def manipulators(self) -> dict[tuple[str, str], InputManipulator]:
+        """A fresh manipulator for every input with a disturbance or an event: {(instance, input): …}."""
+        targets = {(d.instance, d.input) for d in self.disturbances} | {
+            (e.instance, e.variable) for e in self.events
+        }
+        return {
+            key: InputManipulator(
+                [d.signal for d in self.disturbances if (d.instance, d.input) == key],
+                [e.event for e in self.events if (e.instance, e.variable) == key],
+            )
+            for key in sorted(targets)
+        }
 
 
 def _read_plant(tab: Table, base_step: float) -> PlantSpec:
@@ -263,8 +284,13 @@ def _read_signal_params(tab: Table, kind: str) -> dict[str, Any]:
     }
 
 
-def _read_disturbance(tab: Table, stop_time: float, base_step: float) -> Disturbance:
-    name = tab.string("input", choices=INPUTS)
+def _read_disturbance(tab: Table, stop_time: float, base_step: float, wiring: Wiring) -> Disturbance:
+    if tab.has("target") or not tab.has("input"):
+        if tab.has("input"):
+            raise tab.error("input", "either input (a plant disturbance) or target, not both", "both")
+        instance, name = wiring.variable(tab, "target", "input")
+    else:
+        instance, name = "plant", tab.string("input", choices=INPUTS)
     kind = tab.string("kind", choices=tuple(SIGNAL_KINDS))
     start, stop = _read_window(tab, stop_time, math.inf)
     params = _read_signal_params(tab, kind)
@@ -275,7 +301,7 @@ def _read_disturbance(tab: Table, stop_time: float, base_step: float) -> Disturb
         if kind == "table":
             raise tab.error("file", "a CSV table with a 'time' and a value column", str(err)) from err
         raise tab.rejected(err) from err
-    return Disturbance(name, signal)
+    return Disturbance(instance, name, signal)
 
 
 def _read_windows(tab: Table, stop_time: float) -> tuple[MetricWindow, ...]:
@@ -313,9 +339,24 @@ def load_scenario(path: str | Path) -> Scenario:
     plant = _read_plant(root.subtable("plant"), step)
     reference = _read_reference(root.subtable("reference"))
     controller = _read_controller(root.subtable("controller", required=True), step, plant.robot)
-    disturbances = tuple(_read_disturbance(item, stop_time, step) for item in root.tables("disturbance"))
+    wiring = Wiring(root, step, stop_time, controller.kind)
+    disturbances = tuple(
+        _read_disturbance(item, stop_time, step, wiring) for item in root.tables("disturbance")
+    )
     windows = _read_windows(root.subtable("metrics"), stop_time)
     root.finish()
     return Scenario(
-        path, name, description, stop_time, step, plant, reference, controller, disturbances, windows
+        path,
+        name,
+        description,
+        stop_time,
+        step,
+        plant,
+        reference,
+        controller,
+        disturbances,
+        windows,
+        tuple(wiring.fmus),
+        wiring.links,
+        wiring.events,
     )

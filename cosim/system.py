@@ -73,6 +73,19 @@ def controller_parameters(scenario: Scenario) -> dict[str, float]:
     return params
 
 
+def recorded_columns(scenario: Scenario) -> list[str]:
+    """The columns of results.csv: :data:`COLUMNS`, then the inputs and outputs of added FMUs."""
+    from cosim.wiring import fmu_variables_of
+
+    extra = [
+        f"{fmu.name}.{var}"
+        for fmu in scenario.fmus
+        for var, causality in fmu_variables_of(fmu.path).items()
+        if causality in ("input", "output")
+    ]
+    return [*COLUMNS, *extra]
+
+
 def build_execution(scenario: Scenario, fmu_dir: Path) -> tuple[Execution, Callable[[float], list[float]]]:
     """The execution of ``scenario`` on the FMUs in ``fmu_dir``, and the reference columns."""
     if scenario.reference.kind != "eight":
@@ -88,16 +101,15 @@ def build_execution(scenario: Scenario, fmu_dir: Path) -> tuple[Execution, Calla
             controller, round(scenario.controller.step / scenario.step), controller_parameters(scenario)
         ),
     }
-    connections = [Connection("plant", s, "controller", s) for s in STATE_NAMES]
-    connections += [Connection("controller", f"tau{j}", "plant", f"tau{j}") for j in (1, 2)]
-    signals: dict[str, list] = {"w1": [], "w2": []}
-    for d in scenario.disturbances:
-        signals[d.input].append(d.signal)
-    manipulators = {
-        ("plant", w): (lambda t, _value, sigs=tuple(sigs): float(sum(s.value(t) for s in sigs)))
-        for w, sigs in signals.items()
-    }
-    recorded = [tuple(c.split(".", 1)) for c in COLUMNS[1:] if not c.startswith("reference.")]
+    for extra in scenario.fmus:
+        members[extra.name] = Member(
+            Slave(extra.path, extra.name), round(extra.step / scenario.step), dict(extra.parameters)
+        )
+    connections = [Connection(lk.source, lk.output, lk.target, lk.input) for lk in scenario.links]
+    manipulators = scenario.manipulators()
+    recorded = [
+        tuple(c.split(".", 1)) for c in recorded_columns(scenario)[1:] if not c.startswith("reference.")
+    ]
     execution = Execution(scenario.step, members, connections, manipulators, recorded)  # type: ignore[arg-type]
 
     def reference_columns(t: float) -> list[float]:

@@ -107,7 +107,7 @@ def test_paper_case_loads(tmp_path: Path) -> None:
     assert s.controller.kind == "mh_hinf" and s.controller.step == 0.2
     assert s.controller.config == MHHinfConfig()
     assert s.controller.model == RobotParameters()
-    assert [d.input for d in s.disturbances] == ["w1", "w2"]
+    assert [(d.instance, d.input) for d in s.disturbances] == [("plant", "w1"), ("plant", "w2")]
     assert all(isinstance(d.signal, WindowedSine) for d in s.disturbances)
     assert [(w.name, w.start, w.stop) for w in s.windows] == [("settled", 25.0, 50.0)]
 

@@ -1,0 +1,87 @@
+"""What the scenario does to FMU inputs at communication points: signals and events.
+
+After libcosim's scenarios: a signal adds a disturbance to an input at every communication
+point; an event acts on it from a time on (until another time, or to the end):
+
+* ``override``: the input takes ``value``;
+* ``bias``: ``value`` is added (a sensor bias);
+* ``scale``: the value is multiplied by ``value`` (an actuator that loses torque);
+* ``hold``: the input keeps the value it had when the event began (a lost measurement);
+* ``reset``: the events on this input that began before this one end.
+
+:class:`InputManipulator` applies them, in that order of time, to the value the input would
+get otherwise (from its connection, or 0): ``u = events(connected + Σ signals)``. Both
+engines call it at the input's communication points, and nowhere else.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+from cosim.signals import Signal
+from fmu_controller.base import same_instant
+
+ACTIONS: tuple[str, ...] = ("override", "bias", "scale", "hold", "reset")
+
+
+@dataclass(frozen=True)
+class Event:
+    """An action on one input from ``time`` until ``until`` [s].
+
+    Attributes:
+        time: when it begins [s].
+        action: one of :data:`ACTIONS`.
+        value: the override value, bias or scale factor (unused for hold and reset).
+        until: when it ends [s]; +inf for never.
+    """
+
+    time: float
+    action: str
+    value: float = 0.0
+    until: float = math.inf
+
+    def active(self, t: float) -> bool:
+        """Whether the event acts at time t (from ``time`` on, before ``until``)."""
+        started = t > self.time or same_instant(t, self.time)
+        ended = math.isfinite(self.until) and (t > self.until or same_instant(t, self.until))
+        return started and not ended
+
+
+@dataclass
+class InputManipulator:
+    """Signals and events on one input (see the module docstring)."""
+
+    signals: Sequence[Signal] = ()
+    events: Sequence[Event] = ()
+    _held: dict[int, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.events = sorted(self.events, key=lambda e: e.time)
+
+    def __call__(self, t: float, value: float | None) -> float:
+        """The value the input gets at t, given what its connection delivers (None: nothing)."""
+        u = (0.0 if value is None else value) + math.fsum(s.value(t) for s in self.signals)
+        for i, event in enumerate(self.events):
+            if not event.active(t) or self._cancelled(i, t):
+                continue
+            if event.action == "override":
+                u = event.value
+            elif event.action == "bias":
+                u += event.value
+            elif event.action == "scale":
+                u *= event.value
+            elif event.action == "hold":
+                u = self._held.setdefault(i, u)
+        return u
+
+    def _cancelled(self, i: int, t: float) -> bool:
+        """Whether a later reset event that is active at t ends event i."""
+        return any(
+            e.action == "reset" and e.active(t) for e in self.events[i + 1 :]
+        )
+
+    def reset(self) -> None:
+        """Forget held values (a new run)."""
+        self._held.clear()
