@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from cosim.expect import Expectation, read_expectations
 from cosim.manipulators import InputManipulator
 from cosim.signals import SIGNAL_KINDS, Signal, TableSignal, make_signal
 from cosim.toml_table import MULTIPLE_TOL, ScenarioError, Table, describe, is_multiple, read_toml
@@ -157,6 +158,7 @@ class Scenario:
     fmus: tuple[FMUSpec, ...] = ()
     links: tuple[Link, ...] = ()
     events: tuple[EventSpec, ...] = ()
+    expectations: tuple[Expectation, ...] = ()
 
     def disturbance(self, t: float) -> np.ndarray:
         """(2,) signals on the plant's [w1 N, w2 N·m] at time ``t`` [s] (events not included)."""
@@ -344,6 +346,7 @@ def load_scenario(path: str | Path) -> Scenario:
         _read_disturbance(item, stop_time, step, wiring) for item in root.tables("disturbance")
     )
     windows = _read_windows(root.subtable("metrics"), stop_time)
+    expectations = read_expectations(root.subtable("expect"), [w.name for w in windows])
     root.finish()
     return Scenario(
         path,
@@ -359,4 +362,5 @@ def load_scenario(path: str | Path) -> Scenario:
         tuple(wiring.fmus),
         wiring.links,
         wiring.events,
+        expectations,
     )

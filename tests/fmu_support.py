@@ -51,9 +51,10 @@ _EXTRACTED: dict[Path, Path] = {}
 def extracted(path: Path | str) -> Path:
     """The folder ``path`` is extracted into: ``<path without .fmu>.unzipped`` beside it, once per process.
 
-    The folders are kept: the FMUs of one build share their vendored package (one
-    ``wmr_<hash>`` in the interpreter's module table), imported from the folder of whichever
-    FMU was instantiated first, so that folder must outlive every instance of the process.
+    The folders are kept for the whole process, so that the instances of one FMU share one
+    extracted copy and one loaded library, as most masters do. (Keeping them also made the tests
+    independent of a bug fixed since: an FMU of a build could not be instantiated once the folder
+    of the first FMU of that build was removed; test_fmus_do_not_depend_on_each_others_resources.)
     """
     path = Path(path).resolve()
     if path not in _EXTRACTED:
