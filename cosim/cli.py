@@ -44,39 +44,75 @@ def _out_dirs(names: list[str], out: Path | None) -> list[Path]:
     return [root / name for name in names]
 
 
-def cmd_run(args: argparse.Namespace) -> int:
-    from cosim.metrics import format_summary
-    from cosim.run import run_scenario
-
-    scenarios = [load_scenario(path) for path in args.scenarios]  # all validated before any runs
+def _load_and_build(args: argparse.Namespace) -> tuple[list, Path | None]:
+    """Validate every scenario (nothing runs before all are valid); build FMUs for the fmu engine."""
+    scenarios = [load_scenario(path) for path in args.scenarios]
     names = [s.name for s in scenarios]
     if len(set(names)) != len(names):
         repeated = ", ".join(names)
         raise ScenarioError(f"scenario names repeat ({repeated}): their results would overwrite each other")
-    fmu_dir = None
-    if args.engine == "fmu":
-        from cosim.fmu_build import BuildError, build
-        from cosim.system import fmus_needed
+    if args.engine != "fmu":
+        return scenarios, None
+    from cosim.fmu_build import BuildError, build
+    from cosim.system import fmus_needed
 
-        fmu_dir = args.fmu_dir
-        try:
-            build(
-                fmus_needed(scenarios),
-                fmu_dir,
-                log=(lambda _msg: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr)),
-            )
-        except BuildError as exc:
-            print(f"wmr-cosim: building the FMUs failed: {exc}", file=sys.stderr)
-            return EXIT_FAILED
-    for scenario, out_dir in zip(scenarios, _out_dirs(names, args.out), strict=True):
+    try:
+        build(
+            fmus_needed(scenarios),
+            args.fmu_dir,
+            log=(lambda _msg: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr)),
+        )
+    except BuildError as exc:
+        raise RunError(f"building the FMUs failed: {exc}") from exc
+    return scenarios, args.fmu_dir
+
+
+class RunError(Exception):
+    """A step before the runs failed; the message says which and why."""
+
+
+def _run_all(
+    args: argparse.Namespace, scenarios: list, fmu_dir: Path | None, out_dirs: list[Path]
+) -> list[dict]:
+    from cosim.metrics import format_summary
+    from cosim.run import run_scenario
+
+    all_metrics = []
+    for scenario, out_dir in zip(scenarios, out_dirs, strict=True):
         progress = Progress(scenario.name, enabled=not args.quiet)
         try:
             metrics = run_scenario(scenario, out_dir, args.engine, fmu_dir, not args.no_figures, progress)
         finally:
             progress.close()
+        all_metrics.append(metrics)
         if not args.quiet:
             print(f"== {scenario.name} ({scenario.controller.kind}, engine {args.engine}) -> {out_dir}")
             print(format_summary(metrics))
+    return all_metrics
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    scenarios, fmu_dir = _load_and_build(args)
+    _run_all(args, scenarios, fmu_dir, _out_dirs([s.name for s in scenarios], args.out))
+    return EXIT_OK
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from cosim.compare import metrics_table
+    from cosim.plots import write_overlay
+    from cosim.results import read_results
+
+    scenarios, fmu_dir = _load_and_build(args)
+    out_dirs = [args.out / s.name for s in scenarios]
+    all_metrics = _run_all(args, scenarios, fmu_dir, out_dirs)
+    windows = [w.name for w in scenarios[0].windows]
+    table = metrics_table({s.name: m for s, m in zip(scenarios, all_metrics, strict=True)}, windows)
+    (args.out / "comparison.md").write_text(f"# Comparison\n\n{table}")
+    runs = {s.name: read_results(d) for s, d in zip(scenarios, out_dirs, strict=True)}
+    write_overlay(runs, args.out, scenarios[0].plant.robot.tau_max, "comparison")
+    if not args.quiet:
+        print(table)
+        print(f"wrote {args.out / 'comparison.md'} and {args.out / 'compare_errors_torques.png'}")
     return EXIT_OK
 
 
@@ -110,6 +146,17 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--no-figures", action="store_true", help="write results.csv and metrics.json only")
     run.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
     run.set_defaults(func=cmd_run)
+    compare = sub.add_parser(
+        "compare", help="run several scenarios; overlay figures and a table of their metrics"
+    )
+    compare.add_argument("scenarios", nargs="+", type=Path, metavar="SCENARIO", help="scenario TOML files")
+    compare.add_argument(
+        "--out", type=Path, required=True, help="folder for the runs, the table and the figure"
+    )
+    compare.add_argument("--engine", choices=["fmu", "python"], default="fmu", help="as for run")
+    compare.add_argument("--fmu-dir", type=Path, default=DEFAULT_FMU_DIR, help="as for run")
+    compare.add_argument("--quiet", action="store_true", help="no progress bar and no summaries")
+    compare.set_defaults(func=cmd_compare, no_figures=False)
     return parser
 
 
@@ -120,6 +167,9 @@ def main(argv: list[str] | None = None) -> int:
     except ScenarioError as exc:
         print(f"wmr-cosim: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except RunError as exc:
+        print(f"wmr-cosim: {exc}", file=sys.stderr)
+        return EXIT_FAILED
     except KeyboardInterrupt:
         print("wmr-cosim: interrupted; the results folder says the run is incomplete", file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -35,8 +35,13 @@ def test_run_writes_results_metrics_and_figures(tmp_path: Path, capsys) -> None:
     out = tmp_path / "out"
     assert main(["run", str(scenario), "--engine", "python", "--out", str(out)]) == 0
     names = sorted(p.name for p in out.iterdir())
-    assert names == ["fig3_trajectory.png", "fig4_errors_torques.png", "fig5_gamma_lyapunov.png",
-                     "metrics.json", "results.csv"]
+    assert names == [
+        "fig3_trajectory.png",
+        "fig4_errors_torques.png",
+        "fig5_gamma_lyapunov.png",
+        "metrics.json",
+        "results.csv",
+    ]
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["complete"] is True and metrics["rows"] == 301 and metrics["engine"] == "python"
     assert metrics["sampling_instants"] == 16 and metrics["limit_held"] is True
@@ -49,8 +54,21 @@ def test_same_scenario_twice_gives_identical_results(tmp_path: Path) -> None:
     scenario = tmp_path / "short.toml"
     scenario.write_text(SHORT)
     for name in ("a", "b"):
-        assert main(["run", str(scenario), "--engine", "python", "--out", str(tmp_path / name), "--quiet",
-                     "--no-figures"]) == 0
+        assert (
+            main(
+                [
+                    "run",
+                    str(scenario),
+                    "--engine",
+                    "python",
+                    "--out",
+                    str(tmp_path / name),
+                    "--quiet",
+                    "--no-figures",
+                ]
+            )
+            == 0
+        )
     a, b = read_results(tmp_path / "a"), read_results(tmp_path / "b")
     for name in a:
         if name != "controller.solve_time":
@@ -62,9 +80,19 @@ def test_bad_scenario_exits_2_with_one_line_and_writes_nothing(tmp_path: Path) -
     bad.write_text(SHORT.replace('kind = "mh_hinf"', 'kind = "mh_hinf"\nr_c = -1.0'))
     out = tmp_path / "out"
     proc = subprocess.run(
-        [sys.executable, "-m", "cosim.cli", "run", str(SCENARIOS / "paper_fig4.toml"), str(bad),
-         "--out", str(out)],
-        capture_output=True, text=True, check=False,
+        [
+            sys.executable,
+            "-m",
+            "cosim.cli",
+            "run",
+            str(SCENARIOS / "paper_fig4.toml"),
+            str(bad),
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
     )
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
@@ -76,3 +104,23 @@ def test_bad_scenario_exits_2_with_one_line_and_writes_nothing(tmp_path: Path) -
 def test_missing_file_exits_2(tmp_path: Path, capsys) -> None:
     assert main(["run", str(tmp_path / "nope.toml")]) == 2
     assert "nope.toml" in capsys.readouterr().err
+
+
+def test_compare_writes_a_table_and_an_overlay(tmp_path: Path) -> None:
+    paths = []
+    for name, kind in (("mh", "mh_hinf"), ("dfl", "dfl")):
+        path = tmp_path / f"{name}.toml"
+        path.write_text(
+            SHORT.replace('name = "short"', f'name = "{name}"').replace(
+                'kind = "mh_hinf"', f'kind = "{kind}"'
+            )
+        )
+        paths.append(str(path))
+    out = tmp_path / "cmp"
+    assert main(["compare", *paths, "--engine", "python", "--out", str(out), "--quiet"]) == 0
+    table = (out / "comparison.md").read_text().splitlines()
+    rows = [line for line in table if line.startswith("| mh ") or line.startswith("| dfl ")]
+    assert len(rows) == 2 and "RMS e_p all" in table[2]
+    mh_peak = json.loads((out / "mh" / "metrics.json").read_text())["peak_tau_commanded"]
+    assert f"{mh_peak:.4g} N·m" in rows[0]
+    assert (out / "compare_errors_torques.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
