@@ -15,28 +15,11 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
+from cosim.metrics import METRIC_KEYS
 from cosim.toml_table import Table, describe
 
-#: The first level of a metric path (metrics.json's keys the scenario can bound).
-METRIC_ROOTS = (
-    "windows",
-    "peak_tau_commanded",
-    "peak_tau_applied",
-    "limit_held",
-    "gamma",
-    "lyapunov_ratio_max",
-    "sampling_instants",
-    "steps_relaxed",
-    "steps_check_failed",
-    "steps_solver_failed",
-    "steps_restarted",
-    "rows_limited",
-    "rows_low_speed_guard",
-    "solve_time",
-    "lmi_solves",
-    "solves_per_instant",
-    "rows",
-)
+#: The first level of a metric path: what compute_metrics writes, and the engine's counts.
+METRIC_ROOTS = tuple(sorted(METRIC_KEYS | {"lmi_solves", "solves_per_instant", "solver_iterations"}))
 
 
 @dataclass(frozen=True)

@@ -156,7 +156,10 @@ def compute_metrics(
     solve_time = _col(columns, "controller.solve_time")
     if Ts is None:
         metrics.update(
-            sampling_instants=None, steps_relaxed=None, steps_check_failed=None, steps_solver_failed=None,
+            sampling_instants=None,
+            steps_relaxed=None,
+            steps_check_failed=None,
+            steps_solver_failed=None,
             steps_restarted=None,
         )
     else:
@@ -174,24 +177,27 @@ def compute_metrics(
     return metrics
 
 
-_KNOWN = {
-    "rows",
-    "windows",
-    "peak_tau_commanded",
-    "peak_tau_applied",
-    "torque_limit",
-    "limit_held",
-    "gamma",
-    "lyapunov_ratio_max",
-    "sampling_instants",
-    "steps_relaxed",
-    "steps_check_failed",
-    "steps_solver_failed",
-    "steps_restarted",
-    "rows_limited",
-    "rows_low_speed_guard",
-    "solve_time",
-}
+#: The keys compute_metrics writes (the engine adds its own: wall time, solves, …).
+METRIC_KEYS = frozenset(
+    {
+        "rows",
+        "windows",
+        "peak_tau_commanded",
+        "peak_tau_applied",
+        "torque_limit",
+        "limit_held",
+        "gamma",
+        "lyapunov_ratio_max",
+        "sampling_instants",
+        "steps_relaxed",
+        "steps_check_failed",
+        "steps_solver_failed",
+        "steps_restarted",
+        "rows_limited",
+        "rows_low_speed_guard",
+        "solve_time",
+    }
+)
 
 
 def _fmt(value: object) -> str:
@@ -265,6 +271,6 @@ def format_summary(metrics: Mapping[str, object]) -> str:
     else:
         row("solve time [s]", None)
     for key, value in metrics.items():
-        if key not in _KNOWN and not isinstance(value, (Mapping, list, tuple)):
+        if key not in METRIC_KEYS and not isinstance(value, (Mapping, list, tuple)):
             row(key, value)
     return "\n".join(lines)

@@ -1,4 +1,4 @@
-"""Scenario wiring: added FMUs and connections, events and signals on any input, load-time checks, a failing FMU.
+"""Scenario wiring: added FMUs, connections, events and signals on any input, load checks, a failing FMU.
 
 The test FMUs (``tests/fmus/MotorLag.py``, ``tests/fmus/FailAt.py``) are built once per session with
 pythonfmu; the project's FMUs come from the ``built_fmus`` session fixture. Every scenario is the
@@ -74,7 +74,9 @@ def connection(source: str, target: str) -> str:
     return f'\n[[connection]]\nfrom = "{source}"\nto = "{target}"\n'
 
 
-def event(target: str, time: float, action: str, value: float | None = None, until: float | None = None) -> str:
+def event(
+    target: str, time: float, action: str, value: float | None = None, until: float | None = None
+) -> str:
     lines = ["", "[[event]]", f'target = "{target}"', f"time = {time!r}", f'action = "{action}"']
     if value is not None:
         lines.append(f"value = {value!r}")
@@ -116,9 +118,8 @@ def assert_same_results(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> N
 def test_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """tests/fmus/MotorLag.py and FailAt.py built into a temporary folder: {name: path}."""
     out = tmp_path_factory.mktemp("test_fmus")
-    return {
-        name: Path(FmuBuilder.build_FMU(FMU_SOURCES / f"{name}.py", dest=out)) for name in ("MotorLag", "FailAt")
-    }
+    names = ("MotorLag", "FailAt")
+    return {name: Path(FmuBuilder.build_FMU(FMU_SOURCES / f"{name}.py", dest=out)) for name in names}
 
 
 @pytest.fixture(scope="session")
@@ -223,7 +224,8 @@ def test_python_engine_refuses_added_fmus(lag: dict, fmu_dir: Path, capsys: pyte
     with pytest.raises(ValueError, match="--engine fmu"):
         run_python(scenario)
     out = lag["folder"] / "refused"
-    status = main(["run", str(lag["path"]), "--engine", "python", "--out", str(out), "--quiet", "--no-figures"])
+    args = ["run", str(lag["path"]), "--engine", "python", "--out", str(out), "--quiet", "--no-figures"]
+    status = main(args)
     err = capsys.readouterr().err.strip().splitlines()
     assert status == 1
     assert len(err) == 1 and "--engine fmu" in err[0] and "Traceback" not in err[0]
@@ -350,6 +352,7 @@ SIGNALS_WIRING = "".join(
         signal("controller.phi", "sine", amplitude=0.03, period=1.0, start=0.0, stop=1.5),
         signal("controller.phi", "noise", std=0.01, seed=11, start=1.6, stop=2.5),
         signal("controller.phi", "table", file="phi.csv", interpolation="previous", start=2.6),
+        signal("plant.w1", "sine", amplitude=2.0, period=2.0),  # keeps plant.w1 written (see below)
     ]
 )
 
@@ -461,9 +464,8 @@ def test_bad_wiring_is_refused_on_load_and_by_the_cli(
     wiring: str, key: str, tmp_path: Path, test_fmus: dict[str, Path], capsys: pytest.CaptureFixture
 ) -> None:
     (tmp_path / "notes.fmu").write_text("not a zip file", encoding="utf-8")
-    wiring = wiring.format(
-        motor=test_fmus["MotorLag"], missing=tmp_path / "nowhere" / "MotorLag.fmu", not_fmu=tmp_path / "notes.fmu"
-    )
+    missing = tmp_path / "nowhere" / "MotorLag.fmu"
+    wiring = wiring.format(motor=test_fmus["MotorLag"], missing=missing, not_fmu=tmp_path / "notes.fmu")
     path = write_scenario(tmp_path, "bad", 3.0, wiring)
     before_run = sorted(p.name for p in tmp_path.iterdir())
     with pytest.raises(ScenarioError) as info:
@@ -493,7 +495,8 @@ def test_a_failing_fmu_stops_the_run_and_leaves_the_rows_so_far(
     )
     path = write_scenario(tmp_path, "breaks", 3.0, wiring)
     out = tmp_path / "out"
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
+    paths = [str(ROOT), os.environ.get("PYTHONPATH")]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in paths if p)}
     proc = subprocess.run(
         [sys.executable, "-m", "cosim.cli", "run", str(path), "--engine", "fmu", "--fmu-dir", str(fmu_dir),
          "--out", str(out), "--quiet", "--no-figures"],
