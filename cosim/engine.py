@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -31,6 +31,9 @@ from fmu_controller.mh_hinf import MovingHorizonHinf
 from fmu_controller.reference import EightReference, FlatReference
 from plant_models.parameters import RobotParameters
 from plant_models.robot import STATE_NAMES, Robot
+
+#: The robot's parameters that events and signals may change during a run (as in WMRPlant).
+TUNABLE = ("m", "I", "tau_max")
 
 #: An observer receives each recorded row, in the order of ``cosim.results.COLUMNS``.
 Observer = Callable[[Sequence[float]], None]
@@ -142,6 +145,7 @@ def run_python(
     manipulators = scenario.manipulators()
     meas = [manipulators.get(("controller", name)) for name in STATE_NAMES]
     actuation = [manipulators.get(("plant", name)) for name in ("tau1", "tau2", "w1", "w2")]
+    tuned = {name: m for (inst, name), m in manipulators.items() if inst == "plant" and name in TUNABLE}
     loop = objects if objects is not None else build_objects(scenario)
     reference, controller, robot = loop.reference, loop.controller, loop.robot
     stats = RunStatistics()
@@ -161,6 +165,9 @@ def run_python(
                 stats.iterations += out.iterations
                 stats.solve_times.append(out.solve_time)
         assert out is not None
+        if tuned:  # the robot's tunable parameters, as the FMU's master sets them
+            base = scenario.plant.robot
+            robot.params = replace(base, **{k: m(t, getattr(base, k)) for k, m in tuned.items()})
         u = [*out.tau, None, None]  # tau1, tau2 from the controller; w1, w2 unconnected
         u = [(0.0 if x is None else x) if m is None else m(t, x) for x, m in zip(u, actuation, strict=True)]
         robot.set_inputs(np.array(u[:2]), np.array(u[2:]))

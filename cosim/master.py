@@ -113,6 +113,7 @@ class Execution:
         connections: output → input links.
         manipulators: (instance, input) → function of (t, connected value or None).
         recorded: (instance, variable) pairs the observers receive, in this order, after "time".
+        probes: outputs read like recorded ones, into :attr:`values`, but not given to observers.
     """
 
     def __init__(
@@ -122,6 +123,7 @@ class Execution:
         connections: Sequence[Connection],
         manipulators: Mapping[tuple[str, str], Manipulator],
         recorded: Sequence[tuple[str, str]],
+        probes: Sequence[tuple[str, str]] = (),
     ) -> None:
         self.base_step = base_step
         self.members = dict(members)
@@ -134,10 +136,28 @@ class Execution:
                 raise ValueError(f"{name} has no variable {var!r} ({self.members[name].slave.path.name})")
         fed = {(c.target, c.input) for level in self.levels for c in level}
         self._unconnected = [k for k in self.manipulators if k not in fed]
+        # a manipulated parameter starts from its configured value (an input: from nothing)
+        self._base: dict[tuple[str, str], float | None] = {
+            (name, var): self._parameter_value(name, var)
+            if self.members[name].slave.variables[var].causality == "parameter"
+            else None
+            for (name, var) in self._unconnected
+        }
         self._outputs_read = {
-            name: [v for (n, v) in self.recorded if n == name and m.slave.variables[v].causality == "output"]
+            name: [
+                v
+                for (n, v) in [*self.recorded, *probes]
+                if n == name and m.slave.variables[v].causality == "output"
+            ]
             for name, m in self.members.items()
         }
+
+    def _parameter_value(self, name: str, var: str) -> float:
+        member = self.members[name]
+        if var in member.parameters:
+            return float(member.parameters[var])
+        start = member.slave.variables[var].start
+        return float(start) if start is not None else 0.0
 
     # -- life cycle ------------------------------------------------------------------
     def initialize(self) -> None:
@@ -150,6 +170,10 @@ class Execution:
                 m.slave.set(list(m.parameters), list(m.parameters.values()))
             m.slave.exit_initialization_mode()
             self._check_log(name, 0.0)
+            variables = m.slave.variables
+            inputs = [v for (n, v) in self.recorded if n == name and variables[v].causality == "input"]
+            if inputs:  # an input that nothing writes is recorded at its start value
+                self.values.update(((name, v), x) for v, x in zip(inputs, m.slave.get(inputs), strict=True))
 
     def free(self) -> None:
         """Terminate and free every slave (safe to call more than once)."""
@@ -177,7 +201,11 @@ class Execution:
         due = {name for name, m in self.members.items() if n % m.every == 0}
         writes: dict[str, dict[str, float]] = {}
         for key in self._unconnected:
-            writes.setdefault(key[0], {})[key[1]] = self.manipulators[key](t, None)
+            if key[0] not in due:
+                continue
+            value = self.manipulators[key](t, self._base[key])
+            if self._base[key] is None or self.values.get(key) != value:  # a parameter: when it changes
+                writes.setdefault(key[0], {})[key[1]] = value
         self._write(due, t, writes)
         for level in self.levels:
             by_source: dict[str, list[Connection]] = {}
@@ -192,6 +220,8 @@ class Execution:
                     for c, value in zip(conns, got, strict=True):
                         self.values[(source, c.output)] = value
                 for c in conns:
+                    if c.target not in due:
+                        continue  # manipulators act at the target's communication points only
                     value = self.values[(c.source, c.output)]
                     manipulate = self.manipulators.get((c.target, c.input))
                     writes.setdefault(c.target, {})[c.input] = manipulate(t, value) if manipulate else value

@@ -290,7 +290,7 @@ def _read_disturbance(tab: Table, stop_time: float, base_step: float, wiring: Wi
     if tab.has("target") or not tab.has("input"):
         if tab.has("input"):
             raise tab.error("input", "either input (a plant disturbance) or target, not both", "both")
-        instance, name = wiring.variable(tab, "target", "input")
+        instance, name = wiring.variable(tab, "target", "input", tunable=True)
     else:
         instance, name = "plant", tab.string("input", choices=INPUTS)
     kind = tab.string("kind", choices=tuple(SIGNAL_KINDS))

@@ -74,7 +74,8 @@ def controller_parameters(scenario: Scenario) -> dict[str, float]:
 
 
 def recorded_columns(scenario: Scenario) -> list[str]:
-    """The columns of results.csv: :data:`COLUMNS`, then the inputs and outputs of added FMUs."""
+    """The columns of results.csv: :data:`COLUMNS` with the inputs and outputs of added FMUs
+    inserted before the ``reference.*`` columns (which the master computes, so come last)."""
     from cosim.wiring import fmu_variables_of
 
     extra = [
@@ -83,7 +84,8 @@ def recorded_columns(scenario: Scenario) -> list[str]:
         for var, causality in fmu_variables_of(fmu.path).items()
         if causality in ("input", "output")
     ]
-    return [*COLUMNS, *extra]
+    standard = [c for c in COLUMNS if not c.startswith("reference.")]
+    return [*standard, *extra, *(c for c in COLUMNS if c.startswith("reference."))]
 
 
 def build_execution(scenario: Scenario, fmu_dir: Path) -> tuple[Execution, Callable[[float], list[float]]]:
@@ -110,7 +112,8 @@ def build_execution(scenario: Scenario, fmu_dir: Path) -> tuple[Execution, Calla
     recorded = [
         tuple(c.split(".", 1)) for c in recorded_columns(scenario)[1:] if not c.startswith("reference.")
     ]
-    execution = Execution(scenario.step, members, connections, manipulators, recorded)  # type: ignore[arg-type]
+    probes = [("controller", "solves"), ("controller", "iterations")]
+    execution = Execution(scenario.step, members, connections, manipulators, recorded, probes)  # type: ignore[arg-type]
 
     def reference_columns(t: float) -> list[float]:
         return [float(x) for x in reference.at(t)[0]]
@@ -128,17 +131,19 @@ def run_fmu(
     execution, reference_columns = build_execution(scenario, fmu_dir)
     stats = RunStatistics()
     every = execution.members["controller"].every
-    counts: list[Callable[[Sequence[float]], None]] = []
     i_solve = 1 + execution.recorded.index(("controller", "solve_time"))
 
     def count(row: Sequence[float]) -> None:
-        n = round(row[0] / scenario.step)
-        if n % every == 0 and row[i_solve] > 0:
-            stats.solve_times.append(row[i_solve])
+        """At the controller's points: its solves, iterations and solve time, as the Python engine counts."""
+        if round(row[0] / scenario.step) % every == 0:
+            solves = int(execution.values[("controller", "solves")])
+            if solves:
+                stats.lmi_solves += solves
+                stats.iterations += int(execution.values[("controller", "iterations")])
+                stats.solve_times.append(row[i_solve])
 
-    counts.append(count)
     start = time.perf_counter()
-    execution.run(scenario.stop_time, [*observers, *counts], reference_columns, progress)
+    execution.run(scenario.stop_time, [*observers, count], reference_columns, progress)
     stats.wall_time = time.perf_counter() - start
     stats.controller_time = execution.members["controller"].time_in_calls
     stats.plant_time = execution.members["plant"].time_in_calls

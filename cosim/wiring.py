@@ -60,8 +60,13 @@ def builtin_variables(controller_kind: str) -> dict[str, dict[str, str]]:
     out = {}
     for name, cls in (("plant", WMRPlant), ("controller", controller)):
         probe = cls(instance_name="probe")
-        out[name] = {v.name: v.causality.name for v in probe.vars.values()}
+        out[name] = {v.name: _kind(v.causality.name, v.variability.name) for v in probe.vars.values()}
     return out
+
+
+def _kind(causality: str, variability: str | None) -> str:
+    """A variable's causality, with a tunable parameter told apart: "tunable"."""
+    return "tunable" if causality == "parameter" and variability == "tunable" else causality
 
 
 def fmu_variables_of(path: Path) -> dict[str, str]:
@@ -71,7 +76,7 @@ def fmu_variables_of(path: Path) -> dict[str, str]:
     md = read_model_description(str(path))
     if md.fmiVersion != "2.0" or md.coSimulation is None:
         raise ValueError("not an FMI 2.0 co-simulation FMU")
-    return {v.name: v.causality for v in md.modelVariables}
+    return {v.name: _kind(v.causality, v.variability) for v in md.modelVariables}
 
 
 def fmu_variables(tab: Table, key: str, path: Path) -> dict[str, str]:
@@ -98,7 +103,14 @@ class Wiring:
         self.fmus: list[FMUSpec] = []
         for tab in root.tables("fmu"):
             self.fmus.append(self._read_fmu(tab, base_step))
-        links = [self._read_link(tab) for tab in root.tables("connection")]
+        links: list[Link] = []
+        for tab in root.tables("connection"):
+            link = self._read_link(tab)
+            if any((lk.target, lk.input) == (link.target, link.input) for lk in links):
+                raise tab.error(
+                    "to", "an input no other [[connection]] feeds", f"'{link.target}.{link.input}' again"
+                )
+            links.append(link)
         fed = {(lk.target, lk.input) for lk in links}
         self.links = tuple(lk for lk in default_links() if (lk.target, lk.input) not in fed) + tuple(links)
         self.events = tuple(self._read_event(tab, stop_time) for tab in root.tables("event"))
@@ -117,15 +129,16 @@ class Wiring:
         params_tab = tab.subtable("parameters")
         params = {}
         for key in list(params_tab.data):
-            if self.variables[name].get(key) != "parameter":
+            if self.variables[name].get(key) not in ("parameter", "tunable"):
                 raise params_tab.error(key, f"a parameter of {path.name}", f"{key!r}")
             params[key] = params_tab.number(key)
         params_tab.finish()
         tab.finish()
         return FMUSpec(name, path, step, params)
 
-    def variable(self, tab: Table, key: str, causality: str) -> tuple[str, str]:
-        """``instance.variable`` from key ``key``, checked to exist with that causality."""
+    def variable(self, tab: Table, key: str, causality: str, tunable: bool = False) -> tuple[str, str]:
+        """``instance.variable`` from key ``key``, checked to exist with that causality
+        (or, with ``tunable``, to be an input or a tunable parameter)."""
         text = tab.string(key)
         instance, _, var = text.partition(".")
         known = self.variables.get(instance)
@@ -135,9 +148,11 @@ class Wiring:
                 f"'<instance>.<{causality}>' with an instance of {sorted(self.variables)}",
                 describe(text),
             )
-        if known.get(var) != causality:
-            names = [v for v, c in known.items() if c == causality]
-            raise tab.error(key, f"an {causality} of {instance} ({', '.join(names)})", describe(text))
+        accepted = (causality, "tunable") if tunable else (causality,)
+        if known.get(var) not in accepted:
+            names = [v for v, c in known.items() if c in accepted]
+            what = f"an {causality} or tunable parameter" if tunable else f"an {causality}"
+            raise tab.error(key, f"{what} of {instance} ({', '.join(names)})", describe(text))
         return instance, var
 
     def _read_link(self, tab: Table) -> Link:
@@ -147,13 +162,13 @@ class Wiring:
         return Link(source, output, target, input_)
 
     def _read_event(self, tab: Table, stop_time: float) -> EventSpec:
-        instance, var = self.variable(tab, "target", "input")
+        instance, var = self.variable(tab, "target", "input", tunable=True)
         t = tab.number("time", nonnegative=True)
         if t >= stop_time:
             raise tab.error("time", f"a time before scenario.stop_time ({stop_time!r})", describe(t))
         action = tab.string("action", choices=ACTIONS)
         value = tab.number("value") if action in ("override", "bias", "scale") else 0.0
-        until = tab.number("until", math.inf)
+        until = tab.number("until", math.inf) if action != "reset" else math.inf  # a reset is for good
         if until <= t:
             raise tab.error("until", f"a time after event time ({t!r})", describe(until))
         tab.finish()

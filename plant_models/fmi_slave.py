@@ -64,6 +64,7 @@ class GuardedSlave(Fmi2Slave):
         self.units: dict[str, str] = {}
         self.values: dict[str, float] = {}
         self.parameters: set[str] = set()
+        self.tunable: set[str] = set()
         self.dependencies: dict[str, tuple[str, ...] | None] = {}
         self.time = self.start_time = 0.0
         self.initialized = False
@@ -100,10 +101,22 @@ class GuardedSlave(Fmi2Slave):
         self._add(name, start, unit, description, Fmi2Causality.input, Fmi2Variability.continuous, finite)
 
     def add_parameter(
-        self, name: str, start: float, unit: str, description: str, check: Check = positive
+        self,
+        name: str,
+        start: float,
+        unit: str,
+        description: str,
+        check: Check = positive,
+        tunable: bool = False,
     ) -> None:
-        """A fixed Real parameter, checked with ``check`` (positive by default)."""
-        self._add(name, start, unit, description, Fmi2Causality.parameter, Fmi2Variability.fixed, check)
+        """A Real parameter, checked with ``check`` (positive by default).
+
+        Fixed, or ``tunable``: then it may change during the run, and :meth:`retune` is called.
+        """
+        variability = Fmi2Variability.tunable if tunable else Fmi2Variability.fixed
+        if tunable:
+            self.tunable.add(name)
+        self._add(name, start, unit, description, Fmi2Causality.parameter, variability, check)
 
     def add_integer_parameter(self, name: str, start: int, description: str, minimum: int) -> None:
         """A fixed Integer parameter, at least ``minimum``; its value is kept in ``values`` as a float."""
@@ -172,15 +185,19 @@ class GuardedSlave(Fmi2Slave):
     # -- setting values ------------------------------------------------------
     def _set(self, name: str, value: float, check: Check | None) -> None:
         is_parameter = name in self.parameters
-        if is_parameter and self.initialized:
+        if is_parameter and self.initialized and name not in self.tunable:
             self.refuse(f"parameter {name} cannot change after initialisation (variability fixed)")
             return
         problem = check(value) if check is not None else None
         if problem is not None:
             self.refuse(f"{name} = {value!r} refused: {problem}")
             return
+        if is_parameter and self.values[name] == value:
+            return
         self.values[name] = value
-        if is_parameter:
+        if is_parameter and self.initialized:
+            self.retune(name)
+        elif is_parameter:
             self.invalidate()
 
     def refuse(self, message: str) -> None:
@@ -261,6 +278,10 @@ class GuardedSlave(Fmi2Slave):
 
     def refresh(self) -> None:
         """Bring the outputs up to date with the inputs at ``self.time``."""
+
+    def retune(self, name: str) -> None:
+        """The tunable parameter ``name`` changed during the run: apply it without a restart."""
+        raise NotImplementedError(f"{name} is tunable but {type(self).__name__} does not retune it")
 
     def invalidate(self) -> None:
         """A parameter changed: forget whatever was built from the parameters."""

@@ -29,11 +29,19 @@ class WMRPlant(GuardedSlave):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         p = RobotParameters()
-        self.add_parameter("m", p.m, "kg", "mass")
-        self.add_parameter("I", p.I, "kg.m2", "moment of inertia about the vertical axis")
+        self.add_parameter("m", p.m, "kg", "mass (tunable: a payload)", tunable=True)
+        self.add_parameter(
+            "I", p.I, "kg.m2", "moment of inertia about the vertical axis (tunable)", tunable=True
+        )
         self.add_parameter("b", p.b, "m", "wheel radius")
         self.add_parameter("l", p.l, "m", "half the length of the wheel axis")
-        self.add_parameter("tau_max", p.tau_max, "N.m", "actuator limit |tau_j| <= tau_max")
+        self.add_parameter(
+            "tau_max",
+            p.tau_max,
+            "N.m",
+            "actuator limit |tau_j| <= tau_max (tunable: a weak motor)",
+            tunable=True,
+        )
         self.add_parameter("integration_step", 1e-3, "s", "longest internal RK4 step")
         for name, unit, text in zip(STATE_NAMES, STATE_UNITS, _STATE_TEXT, strict=True):
             self.add_parameter(f"{name}0", 0.0, unit, f"initial {text}", check=finite)
@@ -59,18 +67,23 @@ class WMRPlant(GuardedSlave):
         )
         self._robot: Robot | None = None
 
+    def parameters_now(self) -> RobotParameters:
+        v = self.values
+        return RobotParameters(m=v["m"], I=v["I"], b=v["b"], l=v["l"], tau_max=v["tau_max"])
+
     @property
     def robot(self) -> Robot:
         """The Robot object, built from the parameters on first use."""
         if self._robot is None:
-            v = self.values
-            params = RobotParameters(m=v["m"], I=v["I"], b=v["b"], l=v["l"], tau_max=v["tau_max"])
-            xi0 = [v[f"{name}0"] for name in STATE_NAMES]
-            self._robot = Robot(params, xi0, v["integration_step"])
+            xi0 = [self.values[f"{name}0"] for name in STATE_NAMES]
+            self._robot = Robot(self.parameters_now(), xi0, self.values["integration_step"])
         return self._robot
 
     def invalidate(self) -> None:
         self._robot = None
+
+    def retune(self, name: str) -> None:
+        self.robot.params = self.parameters_now()  # m, I or tau_max, from the next step on
 
     def refresh(self) -> None:
         v = self.values
@@ -86,3 +99,4 @@ class WMRPlant(GuardedSlave):
     def restore(self, state: Any) -> None:
         self.robot.xi = np.array(state["xi"], dtype=float)
         self.robot.time = float(state["time"])
+        self.robot.params = self.parameters_now()

@@ -46,3 +46,46 @@ def test_fmu_engine_equals_python_engine(scenario_file: Path, built_fmus: dict[s
             assert np.allclose(fmu[name], py[name], rtol=0, atol=1e-9, equal_nan=True), name
     solved = fmu["controller.solve_time"] > 0
     assert np.array_equal(solved, py["controller.solve_time"] > 0)
+
+
+TUNED = """
+[scenario]
+name = "tuned"
+stop_time = 3.0
+[plant.initial_state]
+value = [0.0, -1.0, 0.3141592653589793, 0.6, 0.4]
+[controller]
+kind = "mh_hinf"
+[[event]]
+time = 0.0
+target = "plant.tau_max"
+action = "scale"
+value = 0.5
+[[event]]
+time = 1.5
+target = "plant.m"
+action = "override"
+value = 104.0
+"""
+
+
+def test_events_on_tunable_robot_parameters(tmp_path: Path, built_fmus: dict[str, Path]) -> None:  # noqa: F811
+    """A weak motor (tau_max halved) and a payload (30 % more mass at 1.5 s), not told to the
+    controller: the robot saturates at 2 N·m, and both engines agree to the bit."""
+    path = tmp_path / "tuned.toml"
+    path.write_text(TUNED)
+    fmu = columns(path, next(iter(built_fmus.values())).parent)
+    py = columns(path, None)
+    for name in fmu:
+        if name not in TIMING:
+            assert np.array_equal(fmu[name], py[name], equal_nan=True), name
+    applied = np.abs(np.column_stack((fmu["plant.tau1_applied"], fmu["plant.tau2_applied"])))
+    commanded = np.abs(np.column_stack((fmu["controller.tau1"], fmu["controller.tau2"])))
+    assert applied.max() == 2.0 and commanded.max() > 2.0
+    path.write_text(TUNED.replace("value = 104.0", "value = 80.0"))
+    same_mass = columns(path, None)
+    late = fmu["time"] > 1.6
+    assert not np.allclose(fmu["plant.v"][late], same_mass["plant.v"][late])
+    assert np.array_equal(
+        fmu["plant.v"][~late & (fmu["time"] <= 1.5)], same_mass["plant.v"][~late & (same_mass["time"] <= 1.5)]
+    )

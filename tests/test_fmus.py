@@ -606,7 +606,8 @@ def test_bad_parameter_refused(built_fmus, name, variable, value):
         assert any(names_variable(m, variable) for st, m in s.messages if st == DISCARD)
 
 
-@pytest.mark.parametrize(("name", "variable"), [("WMRPlant", "m"), ("MHHinfController", "r_c")])
+# fixed parameters only: the robot's m, I and tau_max are tunable
+@pytest.mark.parametrize(("name", "variable"), [("WMRPlant", "b"), ("MHHinfController", "r_c")])
 def test_parameter_change_after_initialisation_refused(built_fmus, name, variable):
     with open_instance(built_fmus, name) as s:
         drive(s, name, 0, 1)

@@ -157,17 +157,12 @@ def lag(tmp_path_factory: pytest.TempPathFactory, test_fmus: dict[str, Path], fm
 def test_added_fmu_run_completes_with_its_columns(lag: dict) -> None:
     cols, metrics = lag["columns"], lag["metrics"]
     assert metrics["complete"] is True and metrics["engine"] == "fmu"
-    assert list(cols) == [*COLUMNS, "motor.u1", "motor.u2", "motor.y1", "motor.y2"]
+    added = ["motor.u1", "motor.u2", "motor.y1", "motor.y2"]  # the FMU's inputs and outputs
+    assert set(cols) == {*COLUMNS, *added} and len(cols) == len(COLUMNS) + len(added)
     assert metrics["rows"] == len(cols["time"]) == 1001
     np.testing.assert_allclose(cols["time"], np.arange(1001) * H, rtol=0, atol=1e-12)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="bug: with an added FMU, results.csv's header is recorded_columns() = COLUMNS + the FMU's "
-    "variables, but Execution.row() gives the FMU's values right after controller.* and run_fmu's "
-    "reference columns after them; so 'motor.*' holds reference values and vice versa",
-)
 def test_added_fmu_columns_hold_the_connected_values(lag: dict) -> None:
     cols = lag["columns"]
     assert np.array_equal(cols["motor.u1"], cols["controller.tau1"])  # controller.tau1 → motor.u1
@@ -176,11 +171,6 @@ def test_added_fmu_columns_hold_the_connected_values(lag: dict) -> None:
     assert np.array_equal(cols["plant.tau2"], cols["motor.y2"])
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="bug: the same column shift puts motor.u1, u2, y1, y2 under reference.x_d … omega_d, so "
-    "the reference columns and every tracking metric of metrics.json are wrong with an added FMU",
-)
 def test_added_fmu_leaves_reference_columns_and_metrics_right(lag: dict) -> None:
     cols, baseline, metrics = lag["columns"], lag["baseline"], lag["metrics"]
     for name in ("x_d", "y_d", "phi_d", "v_d", "omega_d"):  # ξ_d(t): the same in any run of this reference
@@ -237,7 +227,7 @@ BIAS, BIAS_AT, RESET_AT = 0.05, 1.0, 2.6  # rad on controller.phi, s, s
 SCALE, SCALE_AT = 0.5, 3.0  # on plant.tau1
 OVERRIDE, OVERRIDE_AT, OVERRIDE_UNTIL = 7.0, 0.5, 1.5  # N on plant.w1
 HOLD_AT, HOLD_UNTIL = 2.0, 3.0  # on controller.x
-W2_SINE = {"amplitude": 0.5, "period": 1.0}  # N.m, s: keeps plant.w2 written (see the xfail below)
+W2_SINE = {"amplitude": 0.5, "period": 1.0}  # N.m, s: a signal beside the events
 
 EVENTS_WIRING = "".join(
     [
@@ -253,10 +243,15 @@ EVENTS_WIRING = "".join(
 
 @pytest.fixture(scope="module")
 def events(tmp_path_factory: pytest.TempPathFactory, fmu_dir: Path) -> dict[str, dict[str, np.ndarray]]:
-    """One 4 s scenario with every event kind, run by both engines: {engine: results.csv columns}."""
+    """One 4 s scenario with every event kind, run by both engines: {engine: results.csv columns}.
+
+    The metrics.json of each run are kept under the key "metrics".
+    """
     folder = tmp_path_factory.mktemp("events")
     path = write_scenario(folder, "events", 4.0, EVENTS_WIRING)
-    return {engine: run(path, engine, fmu_dir, folder / engine)[0] for engine in ENGINES}
+    runs = {engine: run(path, engine, fmu_dir, folder / engine) for engine in ENGINES}
+    return {**{engine: cols for engine, (cols, _) in runs.items()},
+            "metrics": {engine: metrics for engine, (_, metrics) in runs.items()}}
 
 
 def before(cols: dict[str, np.ndarray], t: float) -> np.ndarray:
@@ -320,6 +315,13 @@ def test_events_give_equal_results_in_both_engines(events: dict) -> None:
     assert_same_results(events["python"], events["fmu"])
 
 
+def test_both_engines_count_the_same_lmi_solves(events: dict) -> None:
+    python, fmu = events["metrics"]["python"], events["metrics"]["fmu"]
+    assert python["lmi_solves"] >= python["sampling_instants"] > 0
+    for key in ("lmi_solves", "solver_iterations", "solves_per_instant"):
+        assert fmu[key] == python[key], key
+
+
 def w2_signals(folder: Path) -> list:
     """The six kinds of signal on plant.w2, in disjoint windows, as objects of cosim.signals."""
     return [
@@ -352,7 +354,7 @@ SIGNALS_WIRING = "".join(
         signal("controller.phi", "sine", amplitude=0.03, period=1.0, start=0.0, stop=1.5),
         signal("controller.phi", "noise", std=0.01, seed=11, start=1.6, stop=2.5),
         signal("controller.phi", "table", file="phi.csv", interpolation="previous", start=2.6),
-        signal("plant.w1", "sine", amplitude=2.0, period=2.0),  # keeps plant.w1 written (see below)
+        signal("plant.w1", "sine", amplitude=2.0, period=2.0),
     ]
 )
 
@@ -398,14 +400,6 @@ def test_signals_give_equal_results_in_both_engines(signals: dict) -> None:
     assert_same_results(signals["runs"]["python"], signals["runs"]["fmu"])
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="bug: Execution.exchange calls the manipulator of every connection at every base step, "
-    "also when the target is not at a communication point (the value is then dropped), contrary to "
-    "cosim/manipulators.py ('at the input's communication points, and nowhere else'): a hold that "
-    "begins between the controller's points keeps plant.x at the event time in the fmu engine, "
-    "plant.x at the next point in the python engine",
-)
 def test_hold_between_communication_points_is_the_same_in_both_engines(tmp_path: Path, fmu_dir: Path) -> None:
     path = write_scenario(tmp_path, "hold_off_grid", 3.0, event("controller.x", 1.05, "hold", until=2.0)
                           + signal("plant.w2", "sine", **W2_SINE))
@@ -414,13 +408,8 @@ def test_hold_between_communication_points_is_the_same_in_both_engines(tmp_path:
     assert_same_results(python, fmu)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="bug: the fmu engine records an input that nothing writes (plant.w2 without a disturbance) "
-    "as NaN (Execution.row: values.get(key, nan)) while the FMU uses its start value 0 and the python "
-    "engine records 0.0, so the two engines' results.csv differ",
-)
 def test_an_input_nothing_writes_is_recorded_as_its_value(tmp_path: Path, fmu_dir: Path) -> None:
+    """plant.w2 without any disturbance or event: recorded at its start value 0, in both engines."""
     path = write_scenario(tmp_path, "no_w2", 1.0, event("plant.w1", 0.5, "override", 2.0))
     python, _ = run(path, "python", fmu_dir, tmp_path / "python")
     fmu, _ = run(path, "fmu", fmu_dir, tmp_path / "fmu")
@@ -443,6 +432,10 @@ def load_cases() -> list:
         ("connection-second-bad",
          fmu + connection("controller.tau1", "motor.u1") + connection("motor.u1", "plant.tau1"),
          "connection[1].from"),
+        ("connection-same-input-twice",
+         fmu + connection("motor.y1", "plant.tau1") + connection("motor.y2", "plant.tau1"),
+         "connection[1].to"),
+        ("event-reset-with-until", event("plant.tau1", 1.0, "reset", until=2.0), "event[0].until"),
         ("event-unknown-instance", event("robot.tau1", 1.0, "bias", 0.1), "event[0].target"),
         ("event-unknown-variable", fmu + event("motor.u3", 1.0, "bias", 0.1), "event[0].target"),
         ("event-output-as-target", event("plant.x", 1.0, "override", 0.0), "event[0].target"),
