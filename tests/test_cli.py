@@ -124,3 +124,31 @@ def test_compare_writes_a_table_and_an_overlay(tmp_path: Path) -> None:
     mh_peak = json.loads((out / "mh" / "metrics.json").read_text())["peak_tau_commanded"]
     assert f"{mh_peak:.4g} N·m" in rows[0]
     assert (out / "compare_errors_torques.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_sigterm_leaves_a_folder_that_says_it_is_incomplete(tmp_path: Path) -> None:
+    """A run stopped by SIGTERM: exit 130, the rows so far valid, metrics.json complete = false."""
+    import signal
+    import time
+
+    scenario = tmp_path / "long.toml"
+    scenario.write_text(SHORT.replace("stop_time = 3.0", "stop_time = 60.0"))
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "cosim.cli", "run", str(scenario), "--engine", "python", "--out", str(out),
+         "--quiet", "--no-figures"],
+        stderr=subprocess.PIPE, text=True,
+    )
+    deadline = time.monotonic() + 60
+    while not any(p.joinpath("results.csv").exists() for p in tmp_path.glob(".out.partial-*")):
+        assert time.monotonic() < deadline and proc.poll() is None
+        time.sleep(0.05)
+    time.sleep(1.0)  # some rows in
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "incomplete" in err and "Traceback" not in err
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["complete"] is False and "KeyboardInterrupt" in metrics["error"]
+    cols = read_results(out)
+    assert 0 < len(cols["time"]) < 6001 and np.allclose(np.diff(cols["time"]), 0.01)
+    assert not list(tmp_path.glob(".out.partial-*"))  # the staging folder was moved into place
