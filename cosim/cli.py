@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import time
@@ -187,5 +188,21 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGTERM, previous)
 
 
+def entry_point() -> None:
+    """The ``wmr-cosim`` command: :func:`main`, then exit with its status.
+
+    After FMUs were loaded the process ends with ``os._exit`` once its output is flushed and
+    its files closed: pythonfmu 0.7's library destructors run after Python has finalised
+    and corrupt the heap in about 1 % of processes that instantiated MHHinfController many
+    times (``corrupted double-linked list``, exit 134, after all results were written).
+    """
+    code = main()
+    if "cosim.fmi" in sys.modules:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry_point()
