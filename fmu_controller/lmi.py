@@ -168,8 +168,12 @@ class HinfLMI:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", UserWarning)  # "inaccurate" is reported in status
                 problem.solve(solver=cp.CLARABEL, **CLARABEL_SETTINGS)
-        except cp.error.SolverError as exc:
-            return LMISolution("failed", None, None, np.nan, np.nan, 0, time.perf_counter() - start, str(exc))
+        except (KeyboardInterrupt, SystemExit):
+            raise
+        except BaseException as exc:
+            # BaseException): a controller that drives motors reports it and keeps its last gain
+            why = f"{type(exc).__name__}: {exc}"
+            return LMISolution("failed", None, None, np.nan, np.nan, 0, time.perf_counter() - start, why)
         elapsed = time.perf_counter() - start
         stats = problem.solver_stats
         iterations = int(stats.num_iters or 0) if stats is not None else 0

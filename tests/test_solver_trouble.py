@@ -1,0 +1,80 @@
+"""Solver trouble, forced: the controller keeps its last valid gain, never exceeds the limit,
+says so in ``status``, and recovers once the problem is solvable again."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import cvxpy as cp
+import numpy as np
+import pytest
+
+from fmu_controller.base import Status
+from fmu_controller.config import MHHinfConfig
+from fmu_controller.lmi import HinfLMI, LMISolution
+from fmu_controller.mh_hinf import MovingHorizonHinf
+from fmu_controller.reference import EightReference
+from plant_models import Robot, RobotParameters
+
+P = RobotParameters()
+BROKEN = (1.0, 2.0)  # s: the interval in which every solve goes wrong
+
+
+CLOCK = [0.0]  # the time of the sampling instant being solved, set by the test's loop
+
+
+def broken_solve(kind: str):
+    """HinfLMI.solve that, inside BROKEN, reports infeasible or returns a point failing the check."""
+    real = HinfLMI.solve
+
+    def solve(self: HinfLMI, data):
+        if not BROKEN[0] <= CLOCK[0] < BROKEN[1]:
+            return real(self, data)
+        if kind == "infeasible":
+            return LMISolution("infeasible", None, None, math.nan, math.nan, 3, 0.0, "forced")
+        good = real(self, data)  # "inaccurate": a point that fails the eigenvalue check
+        return replace(good, status="inaccurate", Y=None if good.Y is None else good.Y * 100.0)
+
+    return solve
+
+
+def raising_problem_solve():
+    real = cp.Problem.solve
+
+    def solve(self: cp.Problem, *args, **kwargs):
+        if BROKEN[0] <= CLOCK[0] < BROKEN[1]:
+            raise RuntimeError("the solver crashed")  # not a SolverError: anything may come out
+        return real(self, *args, **kwargs)
+
+    return solve
+
+
+@pytest.mark.parametrize("kind", ["infeasible", "inaccurate", "raises"])
+def test_solver_trouble_keeps_the_gain_limits_and_recovers(kind: str, monkeypatch: pytest.MonkeyPatch) -> None:  # noqa: E501
+    if kind == "raises":
+        monkeypatch.setattr(cp.Problem, "solve", raising_problem_solve())
+    else:
+        monkeypatch.setattr(HinfLMI, "solve", broken_solve(kind))
+    reference = EightReference(P)
+    ctrl = MovingHorizonHinf(MHHinfConfig(), reference, P)
+    robot = Robot(P, reference.at(0.0)[0] + np.array([0.0, -0.1, 0.05, 0.0, 0.0]))
+    rows = []
+    for n in range(0, 301):  # 3 s at 0.01 s, controller every 0.2 s
+        t = n * 0.01
+        if n % 20 == 0:
+            CLOCK[0] = t
+            gain_before = ctrl.K.copy()
+            out = ctrl.evaluate(t, robot.xi)
+            rows.append((t, out.status, np.abs(out.tau).max(), np.array_equal(ctrl.K, gain_before)))
+        robot.set_inputs(out.tau, np.zeros(2))
+        robot.do_step(0.01)
+    for t, status, peak, kept in rows:
+        assert peak <= 4.0
+        failed = bool(status & Status.SOLVER_FAILED)
+        if BROKEN[0] <= t < BROKEN[1]:
+            assert failed and kept, (t, status)  # the last valid gain, and it says so
+        else:
+            assert not failed, (t, status)  # before and after: solved again
+    after = [r for r in rows if r[0] >= BROKEN[1]]
+    assert not after[0][3]  # a new gain at the first instant after the trouble
