@@ -7,8 +7,8 @@ it. This base class holds what they share:
 * variables declared with a unit and a description (``build_fmu.py`` writes the units
   into ``modelDescription.xml``; pythonfmu writes none);
 * input and parameter checks: a NaN or infinite input, or a parameter out of range, is
-  logged at fmi2Error level, the value is not taken, and the next ``fmi2DoStep`` returns
-  ``fmi2Discard`` with the reason logged. (pythonfmu can report only fmi2Fatal from a
+  logged at fmi2Error level, the value is not taken, and every ``fmi2DoStep`` returns
+  ``fmi2Discard`` with the reason logged, until ``fmi2Reset`` or ``fmi2SetFMUstate``. (pythonfmu can report only fmi2Fatal from a
   setter, which would declare every FMU of the process unusable, so the refusal comes at
   the step.) Outputs keep their last valid values meanwhile;
 * ``fmi2DoStep`` never raises: an exception in the model is logged and the step discarded;
