@@ -39,9 +39,14 @@ def extracted(path: Path) -> str:
     """
     path = path.resolve()
     digest = hashlib.sha256(path.read_bytes()).hexdigest()[:12]
-    target = path.parent / ".extracted" / f"{path.stem}-{digest}"
+    cache = path.parent / ".extracted"
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+    except OSError:  # a read-only folder: extract below the temporary folder instead
+        cache = Path(tempfile.gettempdir()) / "wmr-cosim-extracted"
+        cache.mkdir(parents=True, exist_ok=True)
+    target = cache / f"{path.stem}-{digest}"
     if not target.is_dir():
-        target.parent.mkdir(parents=True, exist_ok=True)
         partial = Path(tempfile.mkdtemp(prefix=f".{path.stem}-", dir=target.parent))
         extract(str(path), str(partial))
         try:
