@@ -105,11 +105,19 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from cosim.results import read_results
 
     scenarios, fmu_dir = _load_and_build(args)
+    windows = [w.name for w in scenarios[0].windows]
+    for s in scenarios[1:]:
+        if [w.name for w in s.windows] != windows:
+            raise ScenarioError(
+                f"{s.path}: metrics.window: expected the windows of {scenarios[0].path.name} "
+                f"({', '.join(windows)}) to compare with, got {', '.join(w.name for w in s.windows)}"
+            )
     out_dirs = [args.out / s.name for s in scenarios]
     all_metrics = _run_all(args, scenarios, fmu_dir, out_dirs)
-    windows = [w.name for w in scenarios[0].windows]
     table = metrics_table({s.name: m for s, m in zip(scenarios, all_metrics, strict=True)}, windows)
-    (args.out / "comparison.md").write_text(f"# Comparison\n\n{table}")
+    partial = args.out / ".comparison.md.partial"
+    partial.write_text(f"# Comparison\n\n{table}")
+    partial.replace(args.out / "comparison.md")  # atomic
     runs = {s.name: read_results(d) for s, d in zip(scenarios, out_dirs, strict=True)}
     write_overlay(runs, args.out, scenarios[0].plant.robot.tau_max, "comparison")
     if not args.quiet:

@@ -128,7 +128,10 @@ class Slave:
             raise FMIError(self.name, call, int(exc.status), self.log) from None
 
     def instantiate(self, logging_on: bool = True) -> None:
-        self._fmu.instantiate(callbacks=self._callbacks, loggingOn=logging_on)
+        try:
+            self._fmu.instantiate(callbacks=self._callbacks, loggingOn=logging_on)
+        except Exception as exc:  # fmpy raises a plain Exception when fmi2Instantiate returns NULL
+            raise FMIError(self.name, "fmi2Instantiate", 3, self.log) from exc
         self._live = True
 
     def setup_experiment(self, start_time: float, stop_time: float | None = None) -> None:

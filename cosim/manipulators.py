@@ -81,7 +81,3 @@ class InputManipulator:
         return any(
             e.action == "reset" and e.active(t) for e in self.events[i + 1 :]
         )
-
-    def reset(self) -> None:
-        """Forget held values (a new run)."""
-        self._held.clear()

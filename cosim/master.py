@@ -267,7 +267,10 @@ class Execution:
         report_every = max(1, n_steps // 100)
         start = time.perf_counter()
         try:
-            self.initialize()
+            try:
+                self.initialize()
+            except FMIError as exc:
+                raise MasterError(exc.instance, 0.0, str(exc)) from None
             for n in range(n_steps + 1):
                 try:
                     t = self.exchange(n)

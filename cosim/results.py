@@ -122,6 +122,26 @@ def json_ready(value: object) -> object:
     return value
 
 
+def check_replaceable(target: Path) -> None:
+    """Refuse a target that exists and is not an earlier results folder (which is replaced whole).
+
+    Raises:
+        FileExistsError: ``target`` is a file, or a folder holding anything but results.csv,
+            metrics.json and PNG figures (for instance a folder of several runs).
+    """
+    if not (target.exists() or target.is_symlink()):
+        return
+    if not target.is_dir():
+        raise FileExistsError(f"{target} exists and is not a folder")
+    foreign = sorted(p.name for p in target.iterdir() if p.name not in (RESULTS_CSV, METRICS_JSON)
+                     and not (p.is_file() and p.suffix == ".png"))
+    if foreign:
+        raise FileExistsError(
+            f"{target} is not a results folder (it holds {', '.join(foreign[:3])}); "
+            "it would be replaced whole: choose another --out"
+        )
+
+
 class ResultsWriter:
     """Streams rows of one run into ``<target>/results.csv`` and moves the folder into place.
 
@@ -137,6 +157,7 @@ class ResultsWriter:
 
     def __init__(self, target: Path | str, columns: Sequence[str] = COLUMNS, flush_every: int = 100) -> None:
         self.target = Path(target).absolute()
+        check_replaceable(self.target)
         self.columns: tuple[str, ...] = tuple(columns)
         if not self.columns or len(set(self.columns)) != len(self.columns):
             raise ValueError("columns must be a non-empty sequence of distinct names")

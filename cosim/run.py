@@ -87,14 +87,14 @@ def run_scenario(
             stats = run_fmu(scenario, fmu_dir, observers=observers, progress=progress)
         else:
             stats = run_python(scenario, observers=observers, progress=progress)
+        columns = recorder.columns()
+        metrics = scenario_metrics(scenario, columns, stats, engine)
     except BaseException as exc:
         failure: dict[str, object] = {"scenario": scenario.name, "engine": engine}
         if isinstance(exc, MasterError):
             failure.update(failed_fmu=exc.instance, failed_at=exc.time)
         writer.abort(failure, error=f"{type(exc).__name__}: {exc}")
         raise
-    columns = recorder.columns()
-    metrics = scenario_metrics(scenario, columns, stats, engine)
     draw = None
     if figures:
 

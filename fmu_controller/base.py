@@ -8,22 +8,17 @@ from typing import Protocol
 
 import numpy as np
 
-#: Relative tolerance [-] under which two times are the same instant: a host's time and
-#: a time accumulated step by step differ by round-off.
-TIME_TOL = 1e-9
+from plant_models.timing import TIME_TOL, same_instant
 
-
-def same_instant(a: float, b: float) -> bool:
-    """Whether times ``a`` and ``b`` [s] are the same instant, to TIME_TOL·max(1, min(|a|, |b|))."""
-    return abs(a - b) <= TIME_TOL * max(1.0, min(abs(a), abs(b)))
-
+__all__ = ["TIME_TOL", "Controller", "ControllerOutput", "Status", "same_instant"]
 
 class Status(enum.IntFlag):
     """Bits of the controller's ``status`` output; 0 means nominal.
 
     RELAXED: the LMI problem (31) needed ε > 0 at the last sampling instant.
     LIMITED: the commanded torque was clipped to ±tau_max at this point.
-    CHECK_FAILED: the check (32) failed at the last sampling instant.
+    CHECK_FAILED: the check (32) failed at the last sampling instant, or the reference itself
+        leaves less than 1e-3 N·m of room below tau_max on [t_k, t_k + Ts] (u_jk,max of (13)).
     SOLVER_FAILED: no valid LMI solution at the last sampling instant; the last valid
         gain is kept (or K = 0, feed-forward only, if there has been none).
     LOW_SPEED_GUARD: the comparison controller's low-speed guard is active.

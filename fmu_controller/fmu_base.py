@@ -51,7 +51,7 @@ class ControllerSlave(GuardedSlave):
         self.add_integer_output(
             "status",
             lambda: int(self.output.status),
-            "status bits: 1 relaxed, 2 limited, 4 check (32) failed, 8 solver failed, "
+            "status bits: 1 relaxed, 2 limited, 4 check (32) failed or no room for u_d, 8 solver failed, "
             "16 low-speed guard, 32 dissipation recursion restarted",
         )
         # The common output record (ControllerOutput): NaN or 0 where a controller has no LMI.
@@ -125,7 +125,7 @@ class ControllerSlave(GuardedSlave):
 
     @property
     def output(self) -> ControllerOutput:
-        """The outputs at the last evaluation (before any: the reference at t = 0, zero torque)."""
+        """The outputs at the last evaluation (before any: the reference at max(t, 0), zero torque)."""
         if self._output is None:
             xi_d, _ = self.reference().at(max(self.time, 0.0))
             return ControllerOutput(tau=np.zeros(2), xi_d=xi_d, status=0)
@@ -135,7 +135,7 @@ class ControllerSlave(GuardedSlave):
     def snapshot(self) -> Any:
         out = self._output
         return {
-            "controller": self.controller.get_state(),
+            "controller": None if self._controller is None else self._controller.get_state(),
             "eval_time": self._eval_time,
             "eval_inputs": list(self._eval_inputs),
             "state_before": self._state_before,
@@ -155,7 +155,8 @@ class ControllerSlave(GuardedSlave):
         }
 
     def restore(self, state: Any) -> None:
-        self.controller.set_state(state["controller"])
+        if state["controller"] is not None:
+            self.controller.set_state(state["controller"])
         self._eval_time = float(state["eval_time"])
         self._eval_inputs = tuple(state["eval_inputs"])
         self._state_before = state["state_before"]

@@ -168,9 +168,9 @@ class HinfLMI:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", UserWarning)  # "inaccurate" is reported in status
                 problem.solve(solver=cp.CLARABEL, **CLARABEL_SETTINGS)
-        except (KeyboardInterrupt, SystemExit):
+        except (KeyboardInterrupt, SystemExit, GeneratorExit):
             raise
-        except BaseException as exc:
+        except BaseException as exc:  # a SolverError, or anything else, a Rust panic included (a
             # BaseException): a controller that drives motors reports it and keeps its last gain
             why = f"{type(exc).__name__}: {exc}"
             return LMISolution("failed", None, None, np.nan, np.nan, 0, time.perf_counter() - start, why)

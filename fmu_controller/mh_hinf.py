@@ -97,7 +97,6 @@ class MovingHorizonHinf:
         self.gamma = math.nan
         self.eps = 0.0
         self.sample_status = int(Status.OK)
-        self.have_gain = False
         self.records: list[SampleRecord] = []
 
     def get_state(self) -> dict[str, object]:
@@ -106,7 +105,6 @@ class MovingHorizonHinf:
             "k": self.k, "last_t": self.last_t, "K": self.K.tolist(),
             "P": None if self.P is None else self.P.tolist(), "p": self.p, "p0": self.p0,
             "gamma": self.gamma, "eps": self.eps, "sample_status": self.sample_status,
-            "have_gain": self.have_gain,
         }
 
     def set_state(self, state: dict[str, object]) -> None:
@@ -120,7 +118,6 @@ class MovingHorizonHinf:
         self.gamma = float(state["gamma"])  # type: ignore[arg-type]
         self.eps = float(state["eps"])  # type: ignore[arg-type]
         self.sample_status = int(state["sample_status"])  # type: ignore[arg-type]
-        self.have_gain = bool(state["have_gain"])
         self.records = []
 
     # -- timing --------------------------------------------------------------
@@ -159,7 +156,8 @@ class MovingHorizonHinf:
             solutions.append(least)
             if not least.ok:
                 return None, data, eps, solutions
-            eps = max(0.0, least.r * (1.0 + self.config.eps_margin) / r_c - 1.0)
+            # the least feasible ε; at least the margin, since ε = 0 itself gave no valid point
+            eps = max(self.config.eps_margin, least.r * (1.0 + self.config.eps_margin) / r_c - 1.0)
             data = LMIData(A, x_e, u_max, dissipation, r_c * (1.0 + eps))
             sol = self.lmi.solve(data)
             solutions.append(sol)
@@ -194,7 +192,6 @@ class MovingHorizonHinf:
             self.P = Q_inv
             self.gamma = math.sqrt(accepted.g)
             self.eps = eps
-            self.have_gain = True
             if eps > 0.0:
                 status |= Status.RELAXED
             u = self.K @ x_e + u_d

@@ -8,9 +8,10 @@ it. This base class holds what they share:
   into ``modelDescription.xml``; pythonfmu writes none);
 * input and parameter checks: a NaN or infinite input, or a parameter out of range, is
   logged at fmi2Error level, the value is not taken, and every ``fmi2DoStep`` returns
-  ``fmi2Discard`` with the reason logged, until ``fmi2Reset`` or ``fmi2SetFMUstate``. (pythonfmu can report only fmi2Fatal from a
-  setter, which would declare every FMU of the process unusable, so the refusal comes at
-  the step.) Outputs keep their last valid values meanwhile;
+  ``fmi2Discard`` with the reason logged, until ``fmi2Reset`` or ``fmi2SetFMUstate``.
+  (pythonfmu can report only fmi2Fatal from a setter, which would declare every FMU of the
+  process unusable, so the refusal comes at the step.) Outputs keep their last valid values
+  meanwhile;
 * ``fmi2DoStep`` never raises: an exception in the model is logged and the step discarded;
 * the FMU state (``fmi2GetFMUstate``/``fmi2SetFMUstate`` and their serialisation) is
   what :meth:`snapshot` returns, plain JSON-ready Python values.
@@ -26,6 +27,7 @@ from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
 
 from plant_models import __version__
+from plant_models.timing import same_instant
 
 Check = Callable[[float], str | None]
 
@@ -237,7 +239,7 @@ class GuardedSlave(Fmi2Slave):
         if not (math.isfinite(step_size) and step_size > 0):
             self.log(f"step size {step_size!r} s refused: must be positive", Fmi2Status.discard)
             return False
-        if abs(current_time - self.time) > 1e-9 * max(1.0, abs(self.time)):
+        if not same_instant(current_time, self.time):
             self.time = float(current_time)  # else keep our own time: it differs by round-off only
         try:
             self.refresh()
@@ -253,23 +255,33 @@ class GuardedSlave(Fmi2Slave):
         return True
 
     def _get_fmu_state(self) -> dict[str, Any]:
-        return {
+        state: dict[str, Any] = {
             "time": self.time,
             "start_time": self.start_time,
             "initialized": self.initialized,
             "fault": self.fault,
             "values": dict(self.values),
-            "model": self.snapshot(),
+            "model": None,
         }
+        try:
+            state["model"] = self.snapshot()
+        except Exception as exc:  # never into the host: the state then restores the values only
+            self.refuse(f"saving the FMU state failed: {type(exc).__name__}: {exc}")
+            state["fault"] = self.fault
+        return state
 
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
-        self.time = float(state["time"])
-        self.start_time = float(state["start_time"])
-        self.initialized = bool(state["initialized"])
-        self.fault = state["fault"]
-        self.values = dict(state["values"])
-        self.invalidate()
-        self.restore(state["model"])
+        try:
+            self.time = float(state["time"])
+            self.start_time = float(state["start_time"])
+            self.initialized = bool(state["initialized"])
+            self.fault = state["fault"]
+            self.values = dict(state["values"])
+            self.invalidate()
+            if state["model"] is not None:
+                self.restore(state["model"])
+        except Exception as exc:
+            self.refuse(f"restoring the FMU state failed: {type(exc).__name__}: {exc}")
 
     # -- for subclasses ----------------------------------------------------------
     def advance(self, t: float, h: float) -> str | None:

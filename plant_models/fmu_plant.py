@@ -99,4 +99,3 @@ class WMRPlant(GuardedSlave):
     def restore(self, state: Any) -> None:
         self.robot.xi = np.array(state["xi"], dtype=float)
         self.robot.time = float(state["time"])
-        self.robot.params = self.parameters_now()

@@ -152,3 +152,17 @@ def test_sigterm_leaves_a_folder_that_says_it_is_incomplete(tmp_path: Path) -> N
     cols = read_results(out)
     assert 0 < len(cols["time"]) < 6001 and np.allclose(np.diff(cols["time"]), 0.01)
     assert not list(tmp_path.glob(".out.partial-*"))  # the staging folder was moved into place
+
+
+def test_a_folder_that_is_not_a_results_folder_is_never_replaced(tmp_path: Path, capsys) -> None:
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(SHORT)
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "notes.txt").write_text("keep me")
+    assert main(["run", str(scenario), "--engine", "python", "--out", str(out), "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert "not a results folder" in err and "notes.txt" in err
+    assert (out / "notes.txt").read_text() == "keep me"
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+    assert not list(tmp_path.glob(".mine.partial-*"))

@@ -108,13 +108,13 @@ def test_add_row_checks_length_and_integers(tmp_path: Path) -> None:
 def test_commit_replaces_old_folder_whole(tmp_path: Path) -> None:
     target = tmp_path / "run"
     target.mkdir()
-    (target / "marker.txt").write_text("old")
+    (target / "marker.png").write_text("old")  # a figure of the earlier run: gone after the commit
     (target / "results.csv").write_text("old")
     w = ResultsWriter(target)
     for r in _rows(10):
         w.add_row(r)
     # while the run is going, the old folder is untouched and the rows go to a hidden sibling
-    assert (target / "marker.txt").read_text() == "old"
+    assert (target / "marker.png").read_text() == "old"
     assert w.staging.parent == tmp_path and w.staging.name.startswith(".run.partial-")
 
     def figures(folder: Path) -> None:
@@ -132,13 +132,13 @@ def test_commit_replaces_old_folder_whole(tmp_path: Path) -> None:
 def test_abort_keeps_rows_and_marks_incomplete(tmp_path: Path) -> None:
     target = tmp_path / "run"
     target.mkdir()
-    (target / "marker.txt").write_text("old")
+    (target / "marker.png").write_text("old")
     rows = _rows(25)
     w = ResultsWriter(target)
     for r in rows:
         w.add_row(r)
     w.abort({"wall_time": 1.0}, error="solver exploded")
-    assert not (target / "marker.txt").exists()
+    assert not (target / "marker.png").exists()
     assert _leftovers(tmp_path) == []
     metrics = json.loads((target / "metrics.json").read_text())
     assert metrics["complete"] is False and metrics["error"] == "solver exploded"
