@@ -73,6 +73,16 @@ def test_same_scenario_twice_gives_identical_results(tmp_path: Path) -> None:
     for name in a:
         if name != "controller.solve_time":
             assert np.array_equal(a[name], b[name], equal_nan=True), name
+    # byte for byte, once the solve times (wall-clock) are blanked out
+    texts = []
+    for name in ("a", "b"):
+        lines = (tmp_path / name / "results.csv").read_text().splitlines()
+        i = lines[0].split(",").index('"controller.solve_time"')
+        texts.append([",".join(f if j != i else "" for j, f in enumerate(line.split(","))) for line in lines])
+    assert texts[0] == texts[1]
+    timing = {"wall_time", "controller_time", "plant_time", "real_time_factor", "solve_time"}
+    ma, mb = (json.loads((tmp_path / n / "metrics.json").read_text()) for n in ("a", "b"))
+    assert {k: v for k, v in ma.items() if k not in timing} == {k: v for k, v in mb.items() if k not in timing}  # noqa: E501
 
 
 def test_bad_scenario_exits_2_with_one_line_and_writes_nothing(tmp_path: Path) -> None:
