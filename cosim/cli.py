@@ -126,6 +126,24 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_export_ssp(args: argparse.Namespace) -> int:
+    from cosim.fmu_build import BuildError, build
+    from cosim.ssp import export_ssp
+    from cosim.system import fmus_needed
+
+    scenario = load_scenario(args.scenario)
+    try:
+        build(fmus_needed([scenario]), args.fmu_dir, log=lambda _msg: None)
+    except BuildError as exc:
+        raise RunError(f"building the FMUs failed: {exc}") from exc
+    try:
+        path = export_ssp(scenario, args.fmu_dir, args.output)
+    except ValueError as exc:
+        raise ScenarioError(f"{scenario.path}: cannot be exported as SSP: {exc}") from exc
+    print(f"wrote {path}")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="wmr-cosim",
@@ -167,6 +185,11 @@ def build_parser() -> argparse.ArgumentParser:
     compare.add_argument("--fmu-dir", type=Path, default=DEFAULT_FMU_DIR, help="as for run")
     compare.add_argument("--quiet", action="store_true", help="no progress bar and no summaries")
     compare.set_defaults(func=cmd_compare, no_figures=False)
+    ssp = sub.add_parser("export-ssp", help="write the scenario's co-simulation as an SSP 1.0 archive")
+    ssp.add_argument("scenario", type=Path, metavar="SCENARIO", help="scenario TOML file")
+    ssp.add_argument("-o", "--output", type=Path, required=True, help="the .ssp file to write")
+    ssp.add_argument("--fmu-dir", type=Path, default=DEFAULT_FMU_DIR, help="as for run")
+    ssp.set_defaults(func=cmd_export_ssp, quiet=True)
     return parser
 
 

@@ -176,7 +176,7 @@ def _write_exit_hook(directory: Path, pin: Sequence[str]) -> Path:
 
 
 # --------------------------------------------------------------------------- start values
-def _fmu_variable_types(fmu: Path) -> dict[str, str]:
+def fmu_variable_types(fmu: Path) -> dict[str, str]:
     """name -> 'Real'|'Integer'|'Boolean'|'String'|'Enumeration' from an FMI 2 modelDescription.xml."""
     with zipfile.ZipFile(fmu) as zf:
         root = ET.fromstring(zf.read("modelDescription.xml"))
@@ -202,7 +202,7 @@ def _format_value(type_name: str, value: Any) -> tuple[str, str]:
     raise ValueError(f"unsupported variable type {type_name}")
 
 
-def _add_parameter_set(
+def add_parameter_set(
     component: ET.Element, set_name: str, values: Mapping[str, Any], types: Mapping[str, str], where: str
 ) -> None:
     bindings = component.find(f"{{{SSD_NS}}}ParameterBindings")
@@ -246,7 +246,7 @@ def _wrap_fmu_in_ssp(fmu: Path, dest: Path, start_values: Mapping[str, Any]) -> 
     unknown = set(per_comp) - {LONE_INSTANCE}
     if unknown:
         raise KeyError(f"a lone FMU is instance {LONE_INSTANCE!r}; got components {sorted(unknown)}")
-    _add_parameter_set(comp, START_SET, per_comp[LONE_INSTANCE], _fmu_variable_types(fmu), fmu.name)
+    add_parameter_set(comp, START_SET, per_comp[LONE_INSTANCE], fmu_variable_types(fmu), fmu.name)
     ET.ElementTree(root).write(dest / "SystemStructure.ssd", encoding="UTF-8", xml_declaration=True)
 
 
@@ -265,9 +265,9 @@ def _copy_ssp_with_start_values(
         if comp_name not in components:
             raise KeyError(f"SSP has no component {comp_name!r} (has: {sorted(components)})")
         comp = components[comp_name]
-        types = _fmu_variable_types(dest / comp.get("source"))
+        types = fmu_variable_types(dest / comp.get("source"))
         # Appended after any existing binding of the same set name, so these values win.
-        _add_parameter_set(comp, set_name, values, types, comp_name)
+        add_parameter_set(comp, set_name, values, types, comp_name)
     tree.write(ssd_path, encoding="UTF-8", xml_declaration=True)
 
 

@@ -176,3 +176,21 @@ def test_a_folder_that_is_not_a_results_folder_is_never_replaced(tmp_path: Path,
     assert (out / "notes.txt").read_text() == "keep me"
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
     assert not list(tmp_path.glob(".mine.partial-*"))
+
+
+def test_export_ssp_writes_an_archive_or_refuses_in_one_line(tmp_path: Path, capsys) -> None:
+    loop = tmp_path / "loop.toml"
+    loop.write_text(SHORT[: SHORT.index("[[disturbance]]")])
+    fmus = tmp_path / "fmus"
+    assert main(["export-ssp", str(loop), "-o", str(tmp_path / "loop.ssp"), "--fmu-dir", str(fmus)]) == 0
+    import zipfile
+
+    names = set(zipfile.ZipFile(tmp_path / "loop.ssp").namelist())
+    assert names == {"SystemStructure.ssd", "resources/WMRPlant.fmu", "resources/MHHinfController.fmu"}
+    disturbed = tmp_path / "short.toml"
+    disturbed.write_text(SHORT)
+    capsys.readouterr()
+    assert main(["export-ssp", str(disturbed), "-o", str(tmp_path / "d.ssp"), "--fmu-dir", str(fmus)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "short.toml" in err[0] and "disturbances" in err[0]
+    assert not (tmp_path / "d.ssp").exists()

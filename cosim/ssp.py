@@ -1,0 +1,173 @@
+"""A scenario as an SSP 1.0 archive (``.ssp``): the plant and controller FMUs, their connections,
+the scenario's parameter values as one parameter set, and the default experiment.
+
+The archive holds ``SystemStructure.ssd`` and the two FMUs under ``resources/``::
+
+    plant       resources/WMRPlant.fmu
+    controller  resources/MHHinfController.fmu (or DFLController.fmu)
+
+Only the closed loop of :attr:`Scenario.links` between those two is expressible: SSP 1.0 has no
+signal sources, so a scenario with disturbances or events (signals the master computes), or with
+FMUs of its own, is refused with a ValueError. The parameter values (the robot and its initial
+state ξ(0), the controller's model, reference and tuning) form the parameter set
+:data:`PARAMETER_SET`, which a tool applies on request (Ecos: ``--parameterSet scenario``).
+
+The XML is written as Ecos reads it: literal ``ssd:``/``ssc:``/``ssv:`` prefixes, ``version="1.0"``
+and every connected variable declared as a connector of its component. SSP 1.0 has one
+communication step for the whole system in most tools (Ecos included); the controller's step of
+the scenario is not part of the archive.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import xml.etree.ElementTree as ET
+import zipfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+from cosim.ecos import SSC_NS, SSD_NS, add_parameter_set, fmu_variable_types
+from cosim.engine import initial_state, make_reference
+from cosim.scenario import Scenario
+from cosim.system import FMU_NAMES, controller_parameters, plant_parameters
+from cosim.wiring import Link, fmu_variables_of
+
+#: The name of the parameter set holding the scenario's values.
+PARAMETER_SET = "scenario"
+#: The components of the archive, in the order they are written.
+COMPONENTS = ("plant", "controller")
+
+
+def _ssd(tag: str) -> str:
+    """The qualified name of an element of the SystemStructureDescription namespace."""
+    return f"{{{SSD_NS}}}{tag}"
+
+
+def check_exportable(scenario: Scenario) -> None:
+    """Raise ValueError if ``scenario`` needs more than the plant–controller loop SSP can hold."""
+    problems = []
+    if scenario.fmus:
+        names = ", ".join(f.name for f in scenario.fmus)
+        problems.append(f"it adds FMUs of its own ({names}); only 'plant' and 'controller' are exported")
+    if scenario.disturbances:
+        inputs = ", ".join(sorted({f"{d.instance}.{d.input}" for d in scenario.disturbances}))
+        problems.append(f"it has disturbances (on {inputs})")
+    if scenario.events:
+        inputs = ", ".join(sorted({f"{e.instance}.{e.variable}" for e in scenario.events}))
+        problems.append(f"it has events (on {inputs})")
+    outside = [lk for lk in scenario.links if {lk.source, lk.target} - set(COMPONENTS)]
+    if outside:
+        problems.append(f"it connects instances other than plant and controller: {outside}")
+    if scenario.reference.kind != "eight":
+        kind = scenario.reference.kind
+        problems.append(f"the FMUs implement the eight-shaped reference only, not {kind!r}")
+    if problems:
+        raise ValueError(
+            f"scenario {scenario.name!r} cannot be exported as SSP: " + "; ".join(problems) + ". "
+            "The SSP holds the plant and controller FMUs and their connections only; SSP 1.0 has no "
+            "signal sources here, so disturbances and events (which the Python master computes) "
+            "have no place in it."
+        )
+
+
+def fmu_sources(scenario: Scenario, fmu_dir: Path) -> dict[str, Path]:
+    """{component: built FMU file} of the scenario's plant and controller."""
+    kinds = {"plant": "plant", "controller": scenario.controller.kind}
+    sources = {name: fmu_dir / f"{FMU_NAMES[kind]}.fmu" for name, kind in kinds.items()}
+    for name, path in sources.items():
+        if not path.is_file():
+            raise FileNotFoundError(f"{name}: no FMU at {path} (build it with cosim.fmu_build.build)")
+    return sources
+
+
+def scenario_parameters(scenario: Scenario) -> dict[str, dict[str, float]]:
+    """{component: {parameter: value}}: the plant's with ξ(0), and the controller's."""
+    reference = make_reference(scenario.reference, scenario.controller.model)
+    xi0 = initial_state(scenario, reference)
+    return {"plant": plant_parameters(scenario, xi0), "controller": controller_parameters(scenario)}
+
+
+def connectors_of(
+    links: Sequence[Link], causalities: Mapping[str, Mapping[str, str]]
+) -> dict[str, dict[str, str]]:
+    """{component: {variable: "input"|"output"}} of every variable a link uses, in link order.
+
+    ``causalities`` is {component: {variable: causality}} from the FMUs; a link whose output is
+    not an output, or whose input is not an input, of its FMU raises ValueError.
+    """
+    connectors: dict[str, dict[str, str]] = {name: {} for name in causalities}
+    for lk in links:
+        for component, variable, kind in ((lk.source, lk.output, "output"), (lk.target, lk.input, "input")):
+            found = causalities[component].get(variable)
+            if found != kind:
+                raise ValueError(f"{component}.{variable} is not an {kind} of its FMU (causality {found!r})")
+            connectors[component][variable] = kind
+    return connectors
+
+
+def _add_component(
+    elements: ET.Element, name: str, source: str, connectors: Mapping[str, str]
+) -> ET.Element:
+    """An ssd:Component with its ssd:Connectors (each a Real); returns the component."""
+    component = ET.SubElement(elements, _ssd("Component"), {"name": name, "source": source})
+    block = ET.SubElement(component, _ssd("Connectors"))
+    for variable, kind in connectors.items():
+        connector = ET.SubElement(block, _ssd("Connector"), {"name": variable, "kind": kind})
+        ET.SubElement(connector, f"{{{SSC_NS}}}Real")
+    return component
+
+
+def _add_connections(system: ET.Element, links: Sequence[Link]) -> None:
+    """One ssd:Connection per link."""
+    block = ET.SubElement(system, _ssd("Connections"))
+    for lk in links:
+        ET.SubElement(
+            block,
+            _ssd("Connection"),
+            {"startElement": lk.source, "startConnector": lk.output, "endElement": lk.target,
+             "endConnector": lk.input},
+        )
+
+
+def system_structure(scenario: Scenario, sources: Mapping[str, Path]) -> ET.ElementTree:
+    """The SystemStructure.ssd of ``scenario`` whose components run the FMU files ``sources``."""
+    causalities = {name: fmu_variables_of(path) for name, path in sources.items()}
+    connectors = connectors_of(scenario.links, causalities)
+    parameters = scenario_parameters(scenario)
+    root = ET.Element(_ssd("SystemStructureDescription"), {"name": scenario.name, "version": "1.0"})
+    system = ET.SubElement(root, _ssd("System"), {"name": scenario.name})
+    elements = ET.SubElement(system, _ssd("Elements"))
+    for name in COMPONENTS:
+        path = sources[name]
+        component = _add_component(elements, name, f"resources/{path.name}", connectors[name])
+        add_parameter_set(component, PARAMETER_SET, parameters[name], fmu_variable_types(path), name)
+    _add_connections(system, scenario.links)
+    ET.SubElement(
+        root, _ssd("DefaultExperiment"), {"startTime": "0.0", "stopTime": repr(float(scenario.stop_time))}
+    )
+    ET.indent(root)
+    return ET.ElementTree(root)
+
+
+def export_ssp(scenario: Scenario, fmu_dir: Path, out: Path) -> Path:
+    """Write ``scenario`` as the SSP 1.0 archive ``out`` (a ``.ssp`` zip) of the FMUs in ``fmu_dir``.
+
+    Raises ValueError for a scenario the archive cannot hold (see :func:`check_exportable`).
+    Returns ``out``.
+    """
+    check_exportable(scenario)
+    sources = fmu_sources(scenario, Path(fmu_dir))
+    tree = system_structure(scenario, sources)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="ssp_", dir=out.parent) as tmp:
+        ssd = Path(tmp) / "SystemStructure.ssd"
+        tree.write(ssd, encoding="UTF-8", xml_declaration=True)
+        partial = Path(tmp) / out.name
+        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as archive:
+            archive.write(ssd, "SystemStructure.ssd")
+            for path in sources.values():
+                archive.write(path, f"resources/{path.name}", compress_type=zipfile.ZIP_STORED)
+        shutil.move(partial, out)  # a failed export leaves no half-written archive
+    return out
