@@ -43,6 +43,7 @@ import subprocess
 import sys
 import sysconfig
 import tempfile
+import warnings
 import xml.etree.ElementTree as ET
 import zipfile
 from collections.abc import Mapping, Sequence
@@ -272,6 +273,12 @@ def _copy_ssp_with_start_values(
 
 
 # --------------------------------------------------------------------------- CSV
+def _finished(output: str) -> bool:
+    """Whether ecos's log says it wrote its CSV and terminated the simulation."""
+    lines = output.splitlines()
+    return any("Wrote CSV data to file" in ln for ln in lines) and any("] Terminated." in ln for ln in lines)
+
+
 def read_ecos_csv(path: Path) -> dict[str, list[float | int | str]]:
     """Columns of an ecos CSV ('iterations, time, inst::var[REAL], ...'); keys without the [TYPE] suffix.
 
@@ -407,6 +414,17 @@ def run_ecos(
 
         rc = proc.returncode
         bad = [ln for ln in output.splitlines() if any(m in ln for m in fail_on)]
+        if rc < 0 and _finished(output) and csv_path.is_file():
+            # The simulation ended and its CSV is complete; the host then died while exiting.
+            # pythonfmu 0.7's library destructors run after its interpreter has finalised and
+            # corrupt the heap now and then ("corrupted double-linked list"); not the run's fault.
+            warnings.warn(
+                f"ecos died with signal {signal.Signals(-rc).name} while exiting, after it wrote "
+                f"{csv_path.name} (pythonfmu's exit-time destructors); the results are complete",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+            rc = 0
         if rc != 0:
             why = f"signal {signal.Signals(-rc).name}" if rc < 0 else f"exit code {rc}"
             hint = {

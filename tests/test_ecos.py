@@ -93,3 +93,36 @@ def test_dfl_controller_in_ecos_gives_eq_34(built_fmus: dict[str, Path], tmp_pat
     outs = [ctrl.evaluate(t, xi) for t in cols["time"]]
     assert close(cols["instance::tau1"], np.array([o.tau[0] for o in outs]))
     assert close(cols["instance::tau2"], np.array([o.tau[1] for o in outs]))
+
+
+FAKE_ECOS = """#!/bin/sh
+# a stand-in for the ecos CLI: writes its CSV, reports, then dies as told
+printf 'iterations, time, instance::y[REAL]\\n0, 0, 1.000000\\n' > Dummy.csv
+echo "[ecos] [info] Wrote CSV data to file: 'Dummy.csv'"
+[ "$FAKE_STAGE" = early ] && kill -ABRT $$
+echo "[2026-01-01 00:00:00.000] [ecos] [debug] Terminated."
+kill -ABRT $$
+"""
+
+
+@pytest.mark.parametrize("stage", ["late", "early"])
+def test_a_crash_after_ecos_finished_is_a_warning_before_it_an_error(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, stage: str
+) -> None:
+    """pythonfmu's exit-time destructors may kill the host after it wrote its results: that is
+    reported as a warning with the complete CSV; a crash before the end stays an error."""
+    from cosim.ecos import EcosError
+
+    fake = tmp_path / "ecos"
+    fake.write_text(FAKE_ECOS)
+    fake.chmod(0o755)
+    (tmp_path / "Dummy.fmu").write_bytes(b"")
+    monkeypatch.setenv("ECOS_BIN", str(fake))
+    monkeypatch.setenv("FAKE_STAGE", stage)
+    if stage == "late":
+        with pytest.warns(RuntimeWarning, match="while exiting"):
+            csv_path = run_ecos(tmp_path / "Dummy.fmu", 0.1, 0.01, tmp_path / "out")
+        assert read_ecos_csv(csv_path)["instance::y"] == [1.0]
+    else:
+        with pytest.raises(EcosError, match="SIGABRT"):
+            run_ecos(tmp_path / "Dummy.fmu", 0.1, 0.01, tmp_path / "out")
