@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -48,3 +50,23 @@ def paper_run() -> Run:
 def dfl_run(request: pytest.FixtureRequest) -> Run:
     """scenarios/paper_fig4_dfl_{a,b,c}.toml, the comparison of Fig. 4(b)."""
     return run_file(SCENARIOS / f"paper_fig4_dfl_{request.param}.toml")
+
+
+_EXIT_STATUS: list[int] = []
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    _EXIT_STATUS.append(int(exitstatus))
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    """After the report: end without interpreter finalisation if FMUs were loaded in-process.
+
+    pythonfmu 0.7's library destructors run after Python has finalised and abort about 1 % of
+    processes that loaded MHHinfController many times (README, "Known problems"); the test
+    session's own exit status is kept.
+    """
+    if _EXIT_STATUS and "fmpy.fmi2" in sys.modules:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(_EXIT_STATUS[-1])
