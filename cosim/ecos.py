@@ -63,6 +63,21 @@ MIN_STEPS = 10  # ecos 0.7.2: <10 steps -> SIGFPE (progress callback divides by 
 FMU_FAILURE_MARKERS = ("fmi2Discard", "fmi2Error", "fmi2Fatal")
 
 
+def why_unavailable() -> str | None:
+    """Why Ecos cannot run pythonfmu FMUs here (what to install), or None if it can."""
+    import ctypes.util
+
+    if importlib.util.find_spec("ecospy") is None:
+        return "ecospy is not installed (pip install ecospy)"
+    if ctypes.util.find_library("tbb") is None:
+        return "Ecos needs libtbb12 (apt-get install libtbb12)"
+    if shutil.which("unzip") is None:
+        return "Ecos extracts FMUs with unzip (apt-get install unzip)"
+    if not sysconfig.get_config_var("Py_ENABLE_SHARED"):
+        return "this Python has no shared libpython for a pythonfmu FMU to run on outside Python"
+    return None
+
+
 class EcosError(RuntimeError):
     def __init__(self, message: str, returncode: int | None = None, output: str = ""):
         super().__init__(message)

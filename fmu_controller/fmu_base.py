@@ -19,9 +19,7 @@ from fmu_controller.base import Controller, ControllerOutput, same_instant
 from fmu_controller.reference import EightReference
 from plant_models.fmi_slave import GuardedSlave
 from plant_models.parameters import RobotParameters
-from plant_models.robot import STATE_NAMES, STATE_UNITS
-
-_STATE_TEXT = ("position x", "position y", "heading φ", "linear velocity v", "angular velocity ω")
+from plant_models.robot import STATE_NAMES, STATE_TEXT, STATE_UNITS
 
 
 class ControllerSlave(GuardedSlave):
@@ -40,11 +38,11 @@ class ControllerSlave(GuardedSlave):
         self.add_parameter("a1", 2.0, "m", "eight-shaped reference x_d = a1 sin(t/a3): amplitude")
         self.add_parameter("a2", 0.5, "m", "eight-shaped reference y_d = a2 sin(t/(2 a3)): amplitude")
         self.add_parameter("a3", 7.0, "s", "eight-shaped reference: time scale")
-        for name, unit, text in zip(STATE_NAMES, STATE_UNITS, _STATE_TEXT, strict=True):
+        for name, unit, text in zip(STATE_NAMES, STATE_UNITS, STATE_TEXT, strict=True):
             self.add_input(name, 0.0, unit, f"measured {text}")
         self.add_output("tau1", lambda: float(self.output.tau[0]), "N.m", "commanded torque of wheel 1")
         self.add_output("tau2", lambda: float(self.output.tau[1]), "N.m", "commanded torque of wheel 2")
-        for i, (name, unit, text) in enumerate(zip(STATE_NAMES, STATE_UNITS, _STATE_TEXT, strict=True)):
+        for i, (name, unit, text) in enumerate(zip(STATE_NAMES, STATE_UNITS, STATE_TEXT, strict=True)):
             self.add_output(
                 f"{name}_d", lambda i=i: float(self.output.xi_d[i]), unit, f"reference {text}", depends_on=()
             )

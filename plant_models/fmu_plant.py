@@ -9,9 +9,7 @@ from pythonfmu import DefaultExperiment
 
 from plant_models.fmi_slave import GuardedSlave, finite
 from plant_models.parameters import RobotParameters
-from plant_models.robot import STATE_NAMES, STATE_UNITS, Robot
-
-_STATE_TEXT = ("position x", "position y", "heading φ", "linear velocity v", "angular velocity ω")
+from plant_models.robot import STATE_NAMES, STATE_TEXT, STATE_UNITS, Robot
 
 
 class WMRPlant(GuardedSlave):
@@ -43,13 +41,13 @@ class WMRPlant(GuardedSlave):
             tunable=True,
         )
         self.add_parameter("integration_step", 1e-3, "s", "longest internal RK4 step")
-        for name, unit, text in zip(STATE_NAMES, STATE_UNITS, _STATE_TEXT, strict=True):
+        for name, unit, text in zip(STATE_NAMES, STATE_UNITS, STATE_TEXT, strict=True):
             self.add_parameter(f"{name}0", 0.0, unit, f"initial {text}", check=finite)
         self.add_input("tau1", 0.0, "N.m", "commanded torque of wheel 1")
         self.add_input("tau2", 0.0, "N.m", "commanded torque of wheel 2")
         self.add_input("w1", 0.0, "N", "disturbance force along the heading")
         self.add_input("w2", 0.0, "N.m", "disturbance torque about the vertical axis")
-        for i, (name, unit, text) in enumerate(zip(STATE_NAMES, STATE_UNITS, _STATE_TEXT, strict=True)):
+        for i, (name, unit, text) in enumerate(zip(STATE_NAMES, STATE_UNITS, STATE_TEXT, strict=True)):
             self.add_output(name, lambda i=i: float(self.robot.xi[i]), unit, text, depends_on=())
         self.add_output(
             "tau1_applied",

@@ -12,6 +12,10 @@ from plant_models.parameters import RobotParameters
 #: Names and units of the state ξ = [x, y, φ, v, ω] of eq. (1).
 STATE_NAMES: tuple[str, ...] = ("x", "y", "phi", "v", "omega")
 STATE_UNITS: tuple[str, ...] = ("m", "m", "rad", "m/s", "rad/s")
+#: What each state component is, for descriptions.
+STATE_TEXT: tuple[str, ...] = (
+    "position x", "position y", "heading φ", "linear velocity v", "angular velocity ω",
+)
 
 
 def dynamics(xi: np.ndarray, tau: np.ndarray, w: np.ndarray, p: RobotParameters) -> np.ndarray:

@@ -7,16 +7,12 @@ six decimals, so values are compared to 1e-6 (plus relative 1e-6 for large ones)
 
 from __future__ import annotations
 
-import ctypes.util
-import importlib.util
-import shutil
-import sysconfig
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from cosim.ecos import read_ecos_csv, run_ecos
+from cosim.ecos import read_ecos_csv, run_ecos, why_unavailable
 from fmu_controller.config import DFL_GAIN_SETS, MHHinfConfig
 from fmu_controller.dfl import DFLController
 from fmu_controller.mh_hinf import MovingHorizonHinf
@@ -24,20 +20,7 @@ from fmu_controller.reference import EightReference
 from plant_models import Robot, RobotParameters
 from tests.fmu_support import built_fmus  # noqa: F401 - the session fixture
 
-
-def _why_not() -> str | None:
-    if importlib.util.find_spec("ecospy") is None:
-        return "ecospy is not installed (pip install ecospy)"
-    if ctypes.util.find_library("tbb") is None:
-        return "Ecos needs libtbb12 (apt-get install libtbb12)"
-    if shutil.which("unzip") is None:
-        return "Ecos extracts FMUs with unzip (apt-get install unzip)"
-    if not sysconfig.get_config_var("Py_ENABLE_SHARED"):
-        return "this Python has no shared libpython for a pythonfmu FMU to run on outside Python"
-    return None
-
-
-pytestmark = pytest.mark.skipif(_why_not() is not None, reason=_why_not() or "")
+pytestmark = pytest.mark.skipif(why_unavailable() is not None, reason=why_unavailable() or "")
 
 P = RobotParameters()
 STATE = ("x", "y", "phi", "v", "omega")

@@ -15,10 +15,6 @@ Ecos' 6 printed decimals add at most 5e-7 m.
 
 from __future__ import annotations
 
-import ctypes.util
-import importlib.util
-import shutil
-import sysconfig
 import xml.etree.ElementTree as ET
 import zipfile
 from dataclasses import replace
@@ -28,13 +24,13 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from cosim.ecos import SSD_NS, SSV_NS, read_ecos_csv, run_ecos
-from cosim.fmu_build import FMUS, build
+from cosim.ecos import SSD_NS, SSV_NS, read_ecos_csv, run_ecos, why_unavailable
 from cosim.run import ColumnRecorder
 from cosim.scenario import Scenario, load_scenario
 from cosim.ssp import PARAMETER_SET, export_ssp
 from cosim.system import recorded_columns, run_fmu
 from cosim.wiring import FMUSpec
+from tests.fmu_support import built_fmus  # noqa: F401 - the session fixture
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 STOP = 10.0  # s
@@ -43,25 +39,12 @@ STEP = 0.01  # s, Ecos' one step for plant and controller
 BOUND = {"x": 3.0e-3, "y": 4.0e-3}
 
 
-def _why_no_ecos() -> str | None:
-    """Why Ecos cannot run here, or None."""
-    if importlib.util.find_spec("ecospy") is None:
-        return "ecospy is not installed (pip install ecospy)"
-    if ctypes.util.find_library("tbb") is None:
-        return "Ecos needs libtbb12 (apt-get install libtbb12)"
-    if shutil.which("unzip") is None:
-        return "Ecos extracts FMUs with unzip (apt-get install unzip)"
-    if not sysconfig.get_config_var("Py_ENABLE_SHARED"):
-        return "this Python has no shared libpython for a pythonfmu FMU to run on outside Python"
-    return None
 
 
 @pytest.fixture(scope="session")
-def fmu_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The project's FMUs, built once per session into a temporary folder."""
-    out = tmp_path_factory.mktemp("ssp_fmus")
-    build(list(FMUS), out, clean=True, log=lambda _msg: None)
-    return out
+def fmu_dir(built_fmus: dict[str, Path]) -> Path:  # noqa: F811
+    """The folder of the project's FMUs, built once per session (tests/fmu_support.py)."""
+    return next(iter(built_fmus.values())).parent
 
 
 def loop_scenario(name: str) -> Scenario:
@@ -142,7 +125,7 @@ def fmpy_run(scenario: Scenario, fmu_dir: Path) -> dict[str, np.ndarray]:
     return recorder.columns()
 
 
-@pytest.mark.skipif(_why_no_ecos() is not None, reason=_why_no_ecos() or "")
+@pytest.mark.skipif(why_unavailable() is not None, reason=why_unavailable() or "")
 def test_paper_loop_in_ecos_follows_the_fmpy_master(fmu_dir: Path, tmp_path: Path) -> None:
     scenario = loop_scenario("paper_fig4")
     archive = export_ssp(scenario, fmu_dir, tmp_path / "paper_loop.ssp")
