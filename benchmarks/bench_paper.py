@@ -2,10 +2,16 @@
 
     python benchmarks/bench_paper.py [--repeat 5] [--scenario scenarios/paper_fig4.toml]
 
-Prints, over the repeated runs: per-solve wall time (median, p95, max) and Clarabel
-iterations of the LMI problem (31), solves per sampling instant, and the median wall
-time of the whole 50 s run with its split between controller, robot and the rest.
-The paper reports 93 s of CPU for this run (MATLAB mincx, 2.4 GHz).
+    python benchmarks/bench_paper.py --formulations      # also: direct conic data vs cvxpy
+
+Prints, over the repeated runs: per-solve wall time (median, p95, p99, max) and Clarabel
+iterations of the LMI problem (31), solves per sampling instant, the time per sampling
+instant spent in the LMI solves (median, p99), and the median wall time of the whole 50 s
+run on the Python engine with its split between controller, robot and the rest.
+With ``--formulations`` it then solves every instance of the last run again, once with
+the conic data handed to Clarabel directly (``fmu_controller.lmi``, what the controller
+uses) and once through cvxpy (``fmu_controller.lmi_cvxpy``), interleaved, and prints both
+medians and their ratio. The paper reports 93 s of CPU for this run (MATLAB mincx, 2.4 GHz).
 """
 
 from __future__ import annotations
@@ -29,11 +35,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=5, help="number of runs (default 5)")
     parser.add_argument("--scenario", type=Path, default=ROOT / "scenarios" / "paper_fig4.toml")
+    parser.add_argument("--formulations", action="store_true",
+                        help="also time the direct conic form against the cvxpy form, interleaved")
     args = parser.parse_args()
     scenario = load_scenario(args.scenario)
     solve_times: list[float] = []
     iterations: list[int] = []
-    walls, ctrl, plant, per_instant = [], [], [], []
+    walls, ctrl, plant, per_instant, instant_times = [], [], [], [], []
     for _ in range(args.repeat):
         objects = build_objects(scenario)
         t0 = time.perf_counter()
@@ -45,6 +53,7 @@ def main() -> None:
             records = objects.controller.records
             per_instant.append(sum(len(r.solutions) for r in records) / len(records))
             for rec in records:
+                instant_times.append(sum(s.solve_time for s in rec.solutions))
                 solve_times += [s.solve_time for s in rec.solutions]
                 iterations += [s.iterations for s in rec.solutions]
     wall = statistics.median(walls)
@@ -57,11 +66,33 @@ def main() -> None:
               f"p99 {np.percentile(st, 99):.2f}  max {st.max():.2f}  ({st.size} solves)")
         print(f"Clarabel iterations median {np.median(it):.0f}  max {it.max()}")
         print(f"solves per instant  {statistics.median(per_instant):.3f}")
+        inst = np.array(instant_times) * 1e3
+        print(f"LMI time per instant [ms]  median {np.median(inst):.2f}  p99 {np.percentile(inst, 99):.2f}  "
+              f"max {inst.max():.2f}")
     print(f"run wall time [s]   median {wall:.3f}  (min {min(walls):.3f}, max {max(walls):.3f})"
           f"  real-time factor {scenario.stop_time / wall:.1f}")
     c, p = statistics.median(ctrl), statistics.median(plant)
     print(f"split [s]           controller {c:.3f} ({100 * c / wall:.0f} %)  robot {p:.3f} "
           f"({100 * p / wall:.0f} %)  rest {wall - c - p:.3f} ({100 * (wall - c - p) / wall:.0f} %)")
+    if args.formulations and isinstance(objects.controller, MovingHorizonHinf):
+        compare_formulations(objects.controller)
+
+
+def compare_formulations(controller: MovingHorizonHinf) -> None:
+    """Solve every instance of the run with both formulations, interleaved, and print the ratio."""
+    from fmu_controller.lmi_cvxpy import CvxpyHinfLMI
+
+    direct = controller.lmi
+    cvx = CvxpyHinfLMI(direct.model, direct.r_c, direct.q1, direct.q2, direct.margin, direct.check_tol)
+    instances = [rec.data for rec in controller.records if rec.data is not None]
+    cvx.solve(instances[0])  # the first cvxpy solve compiles the problem
+    times: dict[str, list[float]] = {"direct": [], "cvxpy": []}
+    for data in instances:
+        times["direct"].append(direct.solve(data).solve_time)
+        times["cvxpy"].append(cvx.solve(data).solve_time)
+    d, c = (statistics.median(times[k]) * 1e3 for k in ("direct", "cvxpy"))
+    print(f"formulations [ms]   direct {d:.2f}  cvxpy {c:.2f}  cvxpy/direct {c / d:.2f}  "
+          f"({len(instances)} instances, interleaved)")
 
 
 if __name__ == "__main__":

@@ -46,8 +46,8 @@ FMUS: dict[str, FMUSpec] = {
     spec.name: spec
     for spec in (
         FMUSpec("MHHinfController", "fmu_controller.fmu_mhhinf",
-                ("numpy>=1.26", "scipy>=1.11", "cvxpy>=1.6", "clarabel>=0.9")),
-        FMUSpec("DFLController", "fmu_controller.fmu_dfl", ("numpy>=1.26", "scipy>=1.11", "cvxpy>=1.6")),
+                ("numpy>=1.26", "scipy>=1.11", "clarabel>=0.9")),
+        FMUSpec("DFLController", "fmu_controller.fmu_dfl", ("numpy>=1.26",)),
         FMUSpec("WMRPlant", "plant_models.fmu_plant", ("numpy>=1.26",)),
     )
 }

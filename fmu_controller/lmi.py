@@ -1,4 +1,4 @@
-"""The LMI problem (31) solved at each sampling instant, written once with cvxpy (DPP).
+"""The LMI problem (31) solved at each sampling instant, handed to Clarabel as conic data.
 
 Decision variables: Q = Qᵀ (5×5), Y (2×5), g = γ², r; 27 scalars. With the data of
 one sampling instant t_k (A_k, x_e(t_k), u_jk,max of (13), and P_{k−1}, p_{k−1}):
@@ -10,30 +10,69 @@ one sampling instant t_k (A_k, x_e(t_k), u_jk,max of (13), and P_{k−1}, p_{k�
     (12d)  [[u_jk,max² / r_c, e_jᵀ Y], [Yᵀ e_j, Q]] ⪰ 0,   j = 1, 2
     (12e)  [[p0 − p_{k−1} + x_eᵀ P_{k−1} x_e, x_eᵀ], [x_e, Q]] ⪰ 0      (not at k = 0)
 
-Strict inequalities hold with a margin δ: (12b) ⪯ −δ I and Q ⪰ δ I. Four problems are
-compiled once: with and without (12e), each as (31) with r bounded and as the
-"least r" problem (r free, minimise r), which gives the least feasible ε directly.
-Every solution is checked by eigenvalues (:func:`check_solution`) before it is used.
+Strict inequalities hold with a margin δ: (12b) ⪯ −δ I (Q ≻ 0 follows, see
+:class:`_ConicForm`). Besides (31) with r
+bounded there is the "least r" problem (r free, minimise r), which gives the least
+feasible ε directly.
+
+The inequalities are written once, in :func:`lmi_matrices`. The conic data Clarabel
+solves are derived from that function when the problem is built: every matrix is affine
+in the decision variables, and its linear part is affine in A_k alone, so evaluating it at
+unit points gives a fixed sparsity pattern and a (nnz, 25) map from A_k to the values of
+the constraint matrix. A solve then costs one matrix-vector product, one evaluation of
+:func:`lmi_matrices` for the constant terms, and the solver. Every solution is checked
+against the same function by eigenvalues (:meth:`HinfLMI.check_solution`) before it is
+used. ``fmu_controller.lmi_cvxpy`` states the same problem with cvxpy, as an independent
+cross-check and for the benchmark.
 """
 
 from __future__ import annotations
 
+import math
 import time
-import warnings
 from dataclasses import dataclass
 
-import cvxpy as cp
+import clarabel
 import numpy as np
+import scipy.linalg.cython_lapack  # noqa: F401  (Clarabel's LAPACK, see below)
 
 from fmu_controller.linearisation import ErrorModel
 
-#: Clarabel settings: tighter than its defaults so that the eigenvalue check with
-#: margin δ passes on the returned point.
-CLARABEL_SETTINGS: dict[str, float | int] = {
+# Clarabel takes LAPACK from scipy.linalg.cython_lapack at its first PSD solve; importing
+# it with this module keeps that (~0.2 s) out of the first sampling instant.
+
+#: Clarabel settings. Tolerances tighter than its defaults, so that the eigenvalue check
+#: with margin δ passes on the returned point. A static regularisation of 1e-7 (default
+#: 1e-8) makes Clarabel certify infeasibility where it otherwise stopped with a numerical
+#: error (measured on the paper's run: 52 of 52 infeasible instances certified, against 20
+#: certified, 24 "almost" and 8 numerical errors), and then iterative refinement of the
+#: KKT solves is not needed (every solution of the paper's run passes the check without it,
+#: and a solve is ~12 % faster).
+CLARABEL_SETTINGS: dict[str, float | int | bool] = {
     "tol_gap_abs": 1e-9,
     "tol_gap_rel": 1e-9,
     "tol_feas": 1e-9,
     "max_iter": 100,
+    "static_regularization_constant": 1e-7,
+    "iterative_refinement_enable": False,
+}
+
+#: Layout of the decision vector z (27,): the upper triangle of Q row by row, Y row by
+#: row, then g and r.
+N_VARS = 27
+_IQ = np.triu_indices(5)
+IDX_G, IDX_R = 25, 26
+
+#: Clarabel's statuses, mapped to ours. A point from "AlmostSolved", an iteration or
+#: time limit, or insufficient progress is "inaccurate": used only if it passes the check.
+_STATUS = {
+    "Solved": "optimal",
+    "AlmostSolved": "inaccurate",
+    "MaxIterations": "inaccurate",
+    "MaxTime": "inaccurate",
+    "InsufficientProgress": "inaccurate",
+    "PrimalInfeasible": "infeasible",
+    "AlmostPrimalInfeasible": "infeasible",
 }
 
 
@@ -83,13 +122,154 @@ class LMISolution:
         return self.status in ("optimal", "inaccurate")
 
 
-def _sym(M: cp.Expression) -> cp.Expression:
-    """Symmetric part, so that cvxpy sees a symmetric matrix in a PSD constraint."""
-    return (M + M.T) / 2
+def unpack(z: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """Q (5, 5) symmetric, Y (2, 5), g, r from the decision vector z (27,)."""
+    Q = np.zeros((5, 5))
+    Q[_IQ] = z[:15]
+    Q = Q + np.triu(Q, 1).T
+    return Q, np.reshape(z[15:25], (2, 5)), float(z[IDX_G]), float(z[IDX_R])
+
+
+def lmi_matrices(
+    model: ErrorModel, r_c: float, data: LMIData, Q: np.ndarray, Y: np.ndarray, g: float, r: float
+) -> dict[str, np.ndarray]:
+    """The matrix of every inequality of (31) at a point (Q, Y, g, r), without margins.
+
+    Returns "12b" (to be ≺ 0), "Q" (≻ 0), "31a", "12d_1", "12d_2" and, when
+    ``data.dissipation`` is given, "12e" (each ⪰ 0); shapes (12, 12), (5, 5), (6, 6).
+    """
+    B1, B2, C = model.B1, model.B2, model.C
+    A = data.A
+    x = np.asarray(data.x_e, dtype=float).reshape(5, 1)
+    m11 = A @ Q + Q @ A.T + B2 @ Y + Y.T @ B2.T
+    mats = {
+        "12b": np.block([[m11, B1, Q @ C.T], [B1.T, -g * np.eye(2), np.zeros((2, 5))],
+                         [C @ Q, np.zeros((5, 2)), -np.eye(5)]]),
+        "Q": Q,
+        "31a": np.block([[np.array([[r]]), x.T], [x, Q]]),
+    }
+    for j in range(2):  # (12d)
+        u2 = float(data.u_max[j]) ** 2 / r_c
+        mats[f"12d_{j + 1}"] = np.block([[np.array([[u2]]), Y[j : j + 1]], [Y[j : j + 1].T, Q]])
+    if data.dissipation is not None:  # (12e)
+        mats["12e"] = np.block([[np.array([[data.dissipation]]), x.T], [x, Q]])
+    return mats
+
+
+def _svec_indices(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows, columns and scale of Clarabel's PSD triangle: the upper triangle column by
+    column, off-diagonal entries scaled by √2."""
+    rows, cols = [], []
+    for j in range(n):
+        for i in range(j + 1):
+            rows.append(i)
+            cols.append(j)
+    r, c = np.array(rows), np.array(cols)
+    return r, c, np.where(r == c, 1.0, math.sqrt(2.0))
+
+
+class _CscMatrix:
+    """The attributes Clarabel reads from a compressed-sparse-column matrix (so that the
+    run does not need scipy.sparse)."""
+
+    def __init__(self, shape: tuple[int, int], data: np.ndarray, indices: np.ndarray, indptr: np.ndarray):
+        self.shape, self.data, self.indices, self.indptr = shape, data, indices, indptr
+        self.nnz = int(data.size)
+        self.has_canonical_format = True  # sorted row indices, no duplicates
+
+
+#: The PSD blocks of the solver's form, in Clarabel's order, and their sizes.
+_PSD_BLOCKS = (("12b", 12), ("31a", 6), ("12d_1", 6), ("12d_2", 6))
+_SVEC = {name: _svec_indices(n) for name, n in _PSD_BLOCKS}
+
+
+def _psd_stack(lmi: HinfLMI, data: LMIData, z: np.ndarray) -> np.ndarray:
+    """The svec of each PSD block of the solver's form at z, margins applied, (141,)."""
+    Q, Y, g, r = unpack(z)
+    mats = lmi_matrices(lmi.model, lmi.r_c, data, Q, Y, g, r)
+    mats["12b"] = -mats["12b"] - lmi.margin * np.eye(12)  # (12b) ⪯ −δ I
+    return np.concatenate([mats[name][_SVEC[name][0], _SVEC[name][1]] * _SVEC[name][2]
+                           for name, _ in _PSD_BLOCKS])
+
+
+def _psd_linear_map(lmi: HinfLMI) -> tuple[np.ndarray, list[np.ndarray]]:
+    """∂s/∂z of the PSD blocks as L0 + Σ_p A_k[p] L_p: (L0, [L_p]), each (141, 27).
+
+    Found by evaluating :func:`lmi_matrices` at unit points: s is affine in z, and its
+    linear part is affine in A_k (the term A Q + Q Aᵀ of (12b)).
+    """
+
+    def linear_part(A: np.ndarray) -> np.ndarray:
+        data = LMIData(A, np.zeros(5), np.zeros(2), None, None)
+        s0 = _psd_stack(lmi, data, np.zeros(N_VARS))
+        return np.stack([_psd_stack(lmi, data, np.eye(N_VARS)[k]) - s0 for k in range(N_VARS)], axis=1)
+
+    L0 = linear_part(np.zeros((5, 5)))
+    return L0, [linear_part(np.eye(25)[p].reshape(5, 5)) - L0 for p in range(25)]
+
+
+class _ConicForm:
+    """One of the four problems as Clarabel data: s = b − A z ∈ K, minimise cᵀz.
+
+    The solver's form of (31) is smaller than :func:`lmi_matrices` and equivalent to it:
+      - Q ≻ 0 is implied by (12b) and (12d): if Q v = 0 then Y v = 0 by (12d), and
+        vᵀ(12b)v < 0 would need |B1ᵀ v|²/g < 0. It is not passed to the solver.
+      - (12e) is, given (31a), x_eᵀ Q⁻¹ x_e ≤ dissipation; (31a) is x_eᵀ Q⁻¹ x_e ≤ r, and
+        r is minimised, so (12e) becomes the scalar row r ≤ dissipation.
+    The check still tests every inequality of :func:`lmi_matrices`.
+
+    K = [r_max − r ≥ 0 (bounded)] × [dissipation − r ≥ 0 (12e)] × PSD(12) × PSD(6)³.
+    The constraint matrix has a fixed sparsity pattern; its values are
+    −(L0 + T vec(A_k)) with T (nnz, 25).
+    """
+
+    def __init__(
+        self, lmi: HinfLMI, with_12e: bool, bounded: bool, psd_map: tuple[np.ndarray, list[np.ndarray]]
+    ) -> None:
+        self.lmi = lmi
+        self.bounded, self.with_12e = bounded, with_12e
+        n_rows = int(bounded) + int(with_12e)
+        self.cones = ([clarabel.NonnegativeConeT(n_rows)] if n_rows else []) + [
+            clarabel.PSDTriangleConeT(n) for _, n in _PSD_BLOCKS
+        ]
+        self.c = np.zeros(N_VARS)
+        if bounded:
+            self.c[IDX_R], self.c[IDX_G] = lmi.q1, lmi.q2
+        else:
+            self.c[IDX_R], self.c[IDX_G] = 1.0, 1e-6  # least r: the least feasible ε
+        scalar = np.zeros((n_rows, N_VARS))
+        scalar[:, IDX_R] = -1.0  # r_max − r and dissipation − r
+        psd_L0, psd_Lp = psd_map
+        L0 = np.vstack([scalar, psd_L0])
+        Lp = [np.vstack([np.zeros_like(scalar), L]) for L in psd_Lp]
+        mask = (L0 != 0) | np.any(np.stack(Lp) != 0, axis=0)
+        z_col, s_row = np.nonzero(mask.T)  # stored entries in column-major (CSC) order
+        self.indptr = np.searchsorted(z_col, np.arange(N_VARS + 1)).astype(np.int64)
+        self.indices = s_row.astype(np.int64)
+        self.L0 = L0[s_row, z_col]
+        self.T = np.stack([L[s_row, z_col] for L in Lp], axis=1)  # (nnz, 25)
+        self.m = L0.shape[0]
+
+    def constant(self, data: LMIData) -> np.ndarray:
+        """s at z = 0: the vector b, (m,)."""
+        return self._stack(data, np.zeros(N_VARS))
+
+    def _stack(self, data: LMIData, z: np.ndarray) -> np.ndarray:
+        """s(z), (m,): the scalar rows, then the PSD blocks."""
+        r = float(z[IDX_R])
+        rows = [data.r_max - r] if self.bounded else []  # r ≤ r_c (1 + ε)
+        if self.with_12e:
+            rows.append(data.dissipation - r)  # (12e), given (31a)
+        return np.concatenate([np.array(rows, dtype=float), _psd_stack(self.lmi, data, z)])
+
+    def matrix(self, A: np.ndarray) -> _CscMatrix:
+        """The constraint matrix of Clarabel's form, A = −∂s/∂z, for the state matrix A_k."""
+        values = -(self.L0 + self.T @ np.asarray(A, dtype=float).ravel())
+        return _CscMatrix((self.m, N_VARS), values, self.indices, self.indptr)
 
 
 class HinfLMI:
-    """The problem (31) for a fixed error model, compiled once, solved per instant.
+    """The problem (31) for a fixed error model, built once, solved per instant.
 
     Args:
         model: B1, B2, C of the error model (7).
@@ -102,117 +282,48 @@ class HinfLMI:
         self.model = model
         self.r_c, self.q1, self.q2 = r_c, q1, q2
         self.margin, self.check_tol = margin, check_tol
-        self.A = cp.Parameter((5, 5), name="A")
-        self.x_e = cp.Parameter(5, name="x_e")
-        self.u2_rc = cp.Parameter(2, nonneg=True, name="u_max_sq_over_r_c")
-        self.dissipation = cp.Parameter(name="dissipation")
-        self.r_max = cp.Parameter(nonneg=True, name="r_max")
-        self.Q = cp.Variable((5, 5), symmetric=True, name="Q")
-        self.Y = cp.Variable((2, 5), name="Y")
-        self.g = cp.Variable(name="g")
-        self.r = cp.Variable(name="r")
-        self._problems = {
-            (with_12e, bounded): self._build(with_12e, bounded)
+        psd_map = _psd_linear_map(self)
+        self._forms = {
+            (with_12e, bounded): _ConicForm(self, with_12e, bounded, psd_map)
             for with_12e in (False, True)
             for bounded in (False, True)
         }
-
-    def _build(self, with_12e: bool, bounded: bool) -> cp.Problem:
-        Q, Y, g, r = self.Q, self.Y, self.g, self.r
-        B1, B2, C = self.model.B1, self.model.B2, self.model.C
-        x = cp.reshape(self.x_e, (5, 1), order="F")
-        d = self.margin
-        m11 = self.A @ Q + Q @ self.A.T + B2 @ Y + Y.T @ B2.T
-        lmi_12b = cp.bmat(
-            [
-                [m11, B1, Q @ C.T],
-                [B1.T, -g * np.eye(2), np.zeros((2, 5))],
-                [C @ Q, np.zeros((5, 2)), -np.eye(5)],
-            ]
-        )
-        cons = [
-            _sym(lmi_12b) << -d * np.eye(12),  # (12b), strict with margin δ
-            Q >> d * np.eye(5),  # Q ≻ 0
-            _sym(cp.bmat([[cp.reshape(r, (1, 1), order="F"), x.T], [x, Q]])) >> 0,  # (31a)
-        ]
-        for j in range(2):  # (12d)
-            corner = cp.reshape(self.u2_rc[j], (1, 1), order="F")
-            row = Y[j : j + 1, :]
-            cons.append(_sym(cp.bmat([[corner, row], [row.T, Q]])) >> 0)
-        if with_12e:  # (12e)
-            corner = cp.reshape(self.dissipation, (1, 1), order="F")
-            cons.append(_sym(cp.bmat([[corner, x.T], [x, Q]])) >> 0)
-        if bounded:
-            cons.append(r <= self.r_max)  # r ≤ r_c (1 + ε)
-            objective = cp.Minimize(self.q1 * r + self.q2 * g)
-        else:
-            objective = cp.Minimize(r + 1e-6 * g)  # least r: the least feasible ε
-        problem = cp.Problem(objective, cons)
-        assert problem.is_dpp()
-        return problem
+        no_index = np.zeros(0, np.int64)
+        self._P = _CscMatrix((N_VARS, N_VARS), np.zeros(0), no_index, np.zeros(N_VARS + 1, np.int64))  # P = 0
+        self._settings = clarabel.DefaultSettings()
+        self._settings.verbose = False
+        for key, value in CLARABEL_SETTINGS.items():
+            setattr(self._settings, key, value)
 
     def solve(self, data: LMIData) -> LMISolution:
         """Solve (31) (``data.r_max`` given) or the least-r problem (``r_max`` None)."""
-        with_12e = data.dissipation is not None
-        bounded = data.r_max is not None
-        problem = self._problems[(with_12e, bounded)]
-        self.A.value = np.asarray(data.A, dtype=float)
-        self.x_e.value = np.asarray(data.x_e, dtype=float)
-        self.u2_rc.value = np.asarray(data.u_max, dtype=float) ** 2 / self.r_c
-        if with_12e:
-            self.dissipation.value = float(data.dissipation)
-        if bounded:
-            self.r_max.value = float(data.r_max)
+        form = self._forms[(data.dissipation is not None, data.r_max is not None)]
         start = time.perf_counter()
         try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", UserWarning)  # "inaccurate" is reported in status
-                problem.solve(solver=cp.CLARABEL, **CLARABEL_SETTINGS)
+            solver = clarabel.DefaultSolver(
+                self._P, form.c, form.matrix(data.A), form.constant(data), form.cones, self._settings
+            )
+            result = solver.solve()
         except (KeyboardInterrupt, SystemExit, GeneratorExit):
             raise
-        except BaseException as exc:  # a SolverError, or anything else, a Rust panic included (a
-            # BaseException): a controller that drives motors reports it and keeps its last gain
+        except BaseException as exc:  # anything, a Rust panic included (a BaseException): a
+            # controller that drives motors reports it and keeps its last gain
             why = f"{type(exc).__name__}: {exc}"
             return LMISolution("failed", None, None, np.nan, np.nan, 0, time.perf_counter() - start, why)
         elapsed = time.perf_counter() - start
-        stats = problem.solver_stats
-        iterations = int(stats.num_iters or 0) if stats is not None else 0
-        text = str(problem.status)
-        if text == cp.OPTIMAL:
-            status = "optimal"
-        elif text == cp.OPTIMAL_INACCURATE:
-            status = "inaccurate"
-        elif text in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
-            status = "infeasible"
-        else:
+        text = str(result.status).rsplit(".", 1)[-1]
+        status = _STATUS.get(text, "failed")
+        z = np.asarray(result.x, dtype=float)
+        if status in ("optimal", "inaccurate") and (z.shape != (N_VARS,) or not np.all(np.isfinite(z))):
             status = "failed"
-        if status not in ("optimal", "inaccurate") or self.Q.value is None:
-            return LMISolution(status, None, None, np.nan, np.nan, iterations, elapsed, text)
-        Q = np.array(self.Q.value)
-        return LMISolution(
-            status, (Q + Q.T) / 2, np.array(self.Y.value), float(self.g.value), float(self.r.value),
-            iterations, elapsed, text,
-        )
+        if status not in ("optimal", "inaccurate"):
+            return LMISolution(status, None, None, np.nan, np.nan, int(result.iterations), elapsed, text)
+        Q, Y, g, r = unpack(z)
+        return LMISolution(status, Q, Y, g, r, int(result.iterations), elapsed, text)
 
     def lmi_matrices(self, data: LMIData, sol: LMISolution) -> dict[str, np.ndarray]:
         """The numerical matrices of every inequality of (31) at a solution (for the check)."""
-        Q, Y, g, r = sol.Q, sol.Y, sol.g, sol.r
-        B1, B2, C = self.model.B1, self.model.B2, self.model.C
-        A = data.A
-        x = np.asarray(data.x_e, dtype=float).reshape(5, 1)
-        m11 = A @ Q + Q @ A.T + B2 @ Y + Y.T @ B2.T
-        mats = {
-            "12b": np.block([[m11, B1, Q @ C.T], [B1.T, -g * np.eye(2), np.zeros((2, 5))],
-                             [C @ Q, np.zeros((5, 2)), -np.eye(5)]]),
-            "Q": Q,
-            "31a": np.block([[np.array([[r]]), x.T], [x, Q]]),
-        }
-        for j in range(2):
-            u2 = float(data.u_max[j]) ** 2 / self.r_c
-            mats[f"12d_{j + 1}"] = np.block([[np.array([[u2]]), Y[j : j + 1]], [Y[j : j + 1].T, Q]])
-        if data.dissipation is not None:
-            mats["12e"] = np.block([[np.array([[data.dissipation]]), x.T], [x, Q]])
-        return mats
+        return lmi_matrices(self.model, self.r_c, data, sol.Q, sol.Y, sol.g, sol.r)
 
     def check_solution(self, data: LMIData, sol: LMISolution) -> list[str]:
         """Eigenvalue check of every inequality of (31); returns the violated ones (empty: valid).

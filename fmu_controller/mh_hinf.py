@@ -140,27 +140,41 @@ class MovingHorizonHinf:
         u_d = self.reference.sample(grid).u_d
         return self.config.tau_max - np.abs(u_d).max(axis=0)
 
-    def _solve(self, A: np.ndarray, x_e: np.ndarray, u_max: np.ndarray, dissipation: float | None):
+    def _solve(
+        self, A: np.ndarray, x_e: np.ndarray, u_max: np.ndarray, dissipation: float | None, least_first: bool
+    ) -> tuple[LMISolution | None, LMIData, float, list[LMISolution]]:
         """S2/S3: (31) with ε = 0; if that gives no valid point, with the least feasible ε.
 
         The least feasible ε comes from the least-r problem (r free): ε = r*(1 + margin)/r_c − 1.
+        With ``least_first`` (the last instant needed ε > 0, so ε = 0 is likely infeasible
+        again) the least-r problem is solved first, and (31) with ε = 0 only if r* ≤ r_c:
+        the same decisions with one solve fewer while a disturbance lasts.
         Returns (accepted solution or None, its data, ε, every solution computed).
         """
         r_c = self.config.r_c
         data = LMIData(A, x_e, u_max, dissipation, r_c)
-        sol = self.lmi.solve(data)
-        solutions = [sol]
-        eps = 0.0
-        if not (sol.ok and not self.lmi.check_solution(data, sol)):
+        solutions: list[LMISolution] = []
+        least = None
+        if least_first:
             least = self.lmi.solve(LMIData(A, x_e, u_max, dissipation, None))
             solutions.append(least)
             if not least.ok:
-                return None, data, eps, solutions
-            # the least feasible ε; at least the margin, since ε = 0 itself gave no valid point
-            eps = max(self.config.eps_margin, least.r * (1.0 + self.config.eps_margin) / r_c - 1.0)
-            data = LMIData(A, x_e, u_max, dissipation, r_c * (1.0 + eps))
+                return None, data, 0.0, solutions
+        if least is None or least.r <= r_c:
             sol = self.lmi.solve(data)
             solutions.append(sol)
+            if sol.ok and not self.lmi.check_solution(data, sol):
+                return sol, data, 0.0, solutions
+        if least is None:
+            least = self.lmi.solve(LMIData(A, x_e, u_max, dissipation, None))
+            solutions.append(least)
+            if not least.ok:
+                return None, data, 0.0, solutions
+        # the least feasible ε; at least the margin, since ε = 0 itself gave no valid point
+        eps = max(self.config.eps_margin, least.r * (1.0 + self.config.eps_margin) / r_c - 1.0)
+        data = LMIData(A, x_e, u_max, dissipation, r_c * (1.0 + eps))
+        sol = self.lmi.solve(data)
+        solutions.append(sol)
         accepted = sol if sol.ok and not self.lmi.check_solution(data, sol) else None
         return accepted, data, eps, solutions
 
@@ -174,10 +188,11 @@ class MovingHorizonHinf:
         A = state_matrix(xi_d)
         first = self.P is None
         dissipation = None if first else self.p0 - self.p + float(x_e @ self.P @ x_e)  # (12e)
-        accepted, data, eps, solutions = self._solve(A, x_e, u_max, dissipation)
+        least_first = bool(self.sample_status & Status.RELAXED)
+        accepted, data, eps, solutions = self._solve(A, x_e, u_max, dissipation, least_first)
         if accepted is None and not first:
             # (12e) admits no solution for any ε: restart the recursion without it, as S2 does.
-            accepted, data, eps, more = self._solve(A, x_e, u_max, None)
+            accepted, data, eps, more = self._solve(A, x_e, u_max, None, least_first)
             solutions += more
             if accepted is not None:
                 first = True

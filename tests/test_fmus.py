@@ -221,7 +221,7 @@ def test_model_description(built_fmus, name):
     packages = {re.split(r"[<>=!~ ;\[]", r, maxsplit=1)[0].lower() for r in requirements}
     assert "numpy" in packages
     if name == "MHHinfController":
-        assert {"cvxpy", "scipy"} <= packages
+        assert {"clarabel", "scipy"} <= packages
 
 
 def test_default_experiment_and_units(built_fmus):

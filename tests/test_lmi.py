@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from fmu_controller.linearisation import ErrorModel, state_matrix
-from fmu_controller.lmi import HinfLMI, LMIData
+from fmu_controller.lmi import HinfLMI, LMIData, LMISolution, unpack
+from fmu_controller.lmi_cvxpy import CvxpyHinfLMI
 from fmu_controller.reference import EightReference
 from plant_models import RobotParameters
 
@@ -73,3 +75,89 @@ def test_check_rejects_a_perturbed_solution(lmi: HinfLMI) -> None:
     assert lmi.check_solution(data, replace(sol, g=sol.g * 1e-3)) != []  # breaks (12b)
     assert lmi.check_solution(data, replace(sol, r=2.0)) != []  # breaks r ≤ r_c
     assert any("12e" in v for v in lmi.check_solution(replace(data, dissipation=1e-9), sol))
+
+
+def test_conic_data_are_the_matrices_of_31_for_any_state_matrix(lmi: HinfLMI) -> None:
+    """b − A z, from the stored (nnz, 25) map, is the cone form of lmi_matrices at z, for an
+    A_k that was never probed (the map's claim: affine in A_k)."""
+    rng = np.random.default_rng(3)
+    for (with_12e, bounded), form in lmi._forms.items():
+        for _ in range(3):
+            data = LMIData(rng.normal(size=(5, 5)), rng.normal(size=5), 1.0 + rng.random(2),
+                           1.3 if with_12e else None, 0.7 if bounded else None)
+            z = rng.normal(size=27)
+            A = form.matrix(data.A)
+            dense = np.zeros(A.shape)
+            for col in range(27):
+                span = slice(A.indptr[col], A.indptr[col + 1])
+                dense[A.indices[span], col] = A.data[span]
+            assert np.allclose(form.constant(data) - dense @ z, form._stack(data, z), atol=1e-12)
+
+
+def test_unpack_gives_a_symmetric_q_from_its_upper_triangle() -> None:
+    z = np.arange(27, dtype=float)
+    Q, Y, g, r = unpack(z)
+    assert np.array_equal(Q, Q.T) and Q[0, 4] == 4.0 and Q[1, 1] == 5.0 and Q[4, 4] == 14.0
+    assert Y[1, 0] == 20.0 and (g, r) == (25.0, 26.0)
+
+
+@pytest.fixture(scope="module")
+def cvx_lmi(lmi: HinfLMI) -> CvxpyHinfLMI:
+    return CvxpyHinfLMI(lmi.model, lmi.r_c, lmi.q1, lmi.q2, lmi.margin, lmi.check_tol)
+
+
+def _objective(lmi: HinfLMI, data: LMIData, sol: LMISolution) -> float:
+    return lmi.q1 * sol.r + lmi.q2 * sol.g if data.r_max is not None else sol.r + 1e-6 * sol.g
+
+
+@pytest.mark.parametrize("t", [0.0, 3.0, 9.0])
+def test_direct_form_and_cvxpy_form_have_the_same_optimum(lmi: HinfLMI, cvx_lmi: CvxpyHinfLMI, t: float) -> None:  # noqa: E501
+    """The solver's reduced form (no Q ≻ 0 cone, (12e) as r ≤ dissipation) against the full
+    statement of (31) in cvxpy: same status, same optimal cost, both pass the check of (31)."""
+    x_e = np.array([0.05, -0.1, 0.1, 0.05, -0.05])
+    free = lmi.solve(data_at(t, x_e, r_max=None))
+    cases = [
+        data_at(t, x_e, r_max=1.0),  # S2
+        data_at(t, x_e, r_max=None),  # least r
+        data_at(t, x_e, r_max=1.0, dissipation=2.0 * free.r),  # (12e) inactive
+        data_at(t, x_e, r_max=1.0, dissipation=1.05 * free.r),  # (12e) active: binds r
+        data_at(t, x_e, r_max=None, dissipation=0.5 * free.r),  # infeasible: below the least r
+        data_at(0.0, XE0, r_max=1.0),  # the paper's start: infeasible without ε
+    ]
+    for data in cases:
+        a, b = lmi.solve(data), cvx_lmi.solve(data)
+        assert a.status == b.status, (data, a.message, b.message)
+        if a.ok:
+            assert lmi.check_solution(data, a) == [] and lmi.check_solution(data, b) == []
+            assert _objective(lmi, data, a) == pytest.approx(_objective(lmi, data, b), rel=1e-6, abs=1e-9)
+    active = lmi.solve(cases[3])
+    assert active.r <= cases[3].dissipation + 1e-9 and active.r > free.r  # the row binds r
+
+
+def test_direct_and_cvxpy_forms_give_the_same_closed_loop() -> None:
+    """Results within a stated tolerance when the formulation changes: the optimal Q is not
+    unique (the cost sees Q only through x_eᵀQ⁻¹x_e), so the two forms return gains that differ
+    by ~1e-4. Measured on the paper's run: |Δx| ≤ 7.8e-7 m, |Δy| ≤ 2.0e-6 m, |Δφ| ≤ 3.2e-6 rad,
+    |Δτ| ≤ 7.3e-5 N·m over 50 s; asserted with 5× headroom or more, over the first 25 s
+    (transient, disturbance and recovery), with the same status bits at every sampling instant."""
+    from cosim.engine import build_objects, run_python
+    from cosim.results import COLUMNS
+    from cosim.scenario import load_scenario
+
+    scenario = load_scenario(Path(__file__).resolve().parent.parent / "scenarios" / "paper_fig4.toml")
+    scenario = replace(scenario, stop_time=25.0)
+    runs = []
+    for backend in ("direct", "cvxpy"):
+        objects = build_objects(scenario)
+        if backend == "cvxpy":
+            d = objects.controller.lmi
+            objects.controller.lmi = CvxpyHinfLMI(d.model, d.r_c, d.q1, d.q2, d.margin, d.check_tol)
+        rows: list[list[float]] = []
+        run_python(scenario, objects=objects, observers=[lambda r, rows=rows: rows.append(list(r))])
+        runs.append((np.array(rows), objects.controller.records))
+    (a, rec_a), (b, rec_b) = runs
+    col = {name: i for i, name in enumerate(COLUMNS)}
+    for name, tol in (("plant.x", 1e-5), ("plant.y", 1e-5), ("plant.phi", 2e-5),
+                      ("controller.tau1", 1e-3), ("controller.tau2", 1e-3)):
+        assert np.max(np.abs(a[:, col[name]] - b[:, col[name]])) <= tol, name
+    assert [r.status for r in rec_a] == [r.status for r in rec_b]

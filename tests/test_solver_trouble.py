@@ -6,10 +6,10 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
-import cvxpy as cp
 import numpy as np
 import pytest
 
+from fmu_controller import lmi as lmi_module
 from fmu_controller.base import Status
 from fmu_controller.config import MHHinfConfig
 from fmu_controller.lmi import HinfLMI, LMISolution
@@ -39,21 +39,26 @@ def broken_solve(kind: str):
     return solve
 
 
-def raising_problem_solve():
-    real = cp.Problem.solve
+def raising_solver():
+    """clarabel.DefaultSolver whose solve raises inside BROKEN (as a crash in the solver would)."""
+    real = lmi_module.clarabel.DefaultSolver
 
-    def solve(self: cp.Problem, *args, **kwargs):
-        if BROKEN[0] <= CLOCK[0] < BROKEN[1]:
-            raise RuntimeError("the solver crashed")  # not a SolverError: anything may come out
-        return real(self, *args, **kwargs)
+    class Solver:
+        def __init__(self, *args: object) -> None:
+            self.inner = real(*args)
 
-    return solve
+        def solve(self) -> object:
+            if BROKEN[0] <= CLOCK[0] < BROKEN[1]:
+                raise RuntimeError("the solver crashed")  # anything may come out of it
+            return self.inner.solve()
+
+    return Solver
 
 
 @pytest.mark.parametrize("kind", ["infeasible", "inaccurate", "raises"])
 def test_solver_trouble_keeps_the_gain_limits_and_recovers(kind: str, monkeypatch: pytest.MonkeyPatch) -> None:  # noqa: E501
     if kind == "raises":
-        monkeypatch.setattr(cp.Problem, "solve", raising_problem_solve())
+        monkeypatch.setattr(lmi_module.clarabel, "DefaultSolver", raising_solver())
     else:
         monkeypatch.setattr(HinfLMI, "solve", broken_solve(kind))
     reference = EightReference(P)
