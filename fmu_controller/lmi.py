@@ -140,20 +140,32 @@ def lmi_matrices(
     """
     B1, B2, C = model.B1, model.B2, model.C
     A = data.A
-    x = np.asarray(data.x_e, dtype=float).reshape(5, 1)
-    m11 = A @ Q + Q @ A.T + B2 @ Y + Y.T @ B2.T
-    mats = {
-        "12b": np.block([[m11, B1, Q @ C.T], [B1.T, -g * np.eye(2), np.zeros((2, 5))],
-                         [C @ Q, np.zeros((5, 2)), -np.eye(5)]]),
-        "Q": Q,
-        "31a": np.block([[np.array([[r]]), x.T], [x, Q]]),
-    }
+    x = np.asarray(data.x_e, dtype=float)
+    m12b = np.zeros((12, 12))  # (12b), assembled block by block (np.block is slow here)
+    m12b[:5, :5] = A @ Q + Q @ A.T + B2 @ Y + Y.T @ B2.T
+    m12b[:5, 5:7] = B1
+    m12b[5:7, :5] = B1.T
+    m12b[5, 5] = m12b[6, 6] = -g
+    QC = Q @ C.T
+    m12b[:5, 7:] = QC
+    m12b[7:, :5] = QC.T
+    m12b[range(7, 12), range(7, 12)] = -1.0
+    mats = {"12b": m12b, "Q": Q, "31a": _bordered(r, x, Q)}  # (31a)
     for j in range(2):  # (12d)
-        u2 = float(data.u_max[j]) ** 2 / r_c
-        mats[f"12d_{j + 1}"] = np.block([[np.array([[u2]]), Y[j : j + 1]], [Y[j : j + 1].T, Q]])
+        mats[f"12d_{j + 1}"] = _bordered(float(data.u_max[j]) ** 2 / r_c, Y[j], Q)
     if data.dissipation is not None:  # (12e)
-        mats["12e"] = np.block([[np.array([[data.dissipation]]), x.T], [x, Q]])
+        mats["12e"] = _bordered(data.dissipation, x, Q)
     return mats
+
+
+def _bordered(corner: float, row: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """[[corner, rowᵀ], [row, Q]], (6, 6)."""
+    M = np.empty((6, 6))
+    M[0, 0] = corner
+    M[0, 1:] = row
+    M[1:, 0] = row
+    M[1:, 1:] = Q
+    return M
 
 
 def _svec_indices(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
