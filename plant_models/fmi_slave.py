@@ -13,6 +13,14 @@ it. This base class holds what they share:
   process unusable, so the refusal comes at the step.) Outputs keep their last valid values
   meanwhile;
 * ``fmi2DoStep`` never raises: an exception in the model is logged and the step discarded;
+* calls out of the order of the FMI 2.0 state machine are refused, logged at fmi2Error
+  level: ``fmi2DoStep`` before initialisation or after ``fmi2Terminate`` returns
+  fmi2Discard; a second ``fmi2EnterInitializationMode`` or ``fmi2SetupExperiment`` after
+  initialisation makes every later step return fmi2Discard until ``fmi2Reset``. (pythonfmu
+  0.7 turns an exception in any Python callback into fmi2Fatal, and a step's result into
+  fmi2OK or fmi2Discard, so fmi2Discard with an error message is the strongest answer that
+  leaves the host's other FMUs usable.) Getters before initialisation return the start
+  values; calls on a freed instance cannot be answered by any FMU (the pointer is gone);
 * the FMU state (``fmi2GetFMUstate``/``fmi2SetFMUstate`` and their serialisation) is
   what :meth:`snapshot` returns, plain JSON-ready Python values.
 """
@@ -70,6 +78,7 @@ class GuardedSlave(Fmi2Slave):
         self.dependencies: dict[str, tuple[str, ...] | None] = {}
         self.time = self.start_time = 0.0
         self.initialized = False
+        self.terminated = False
         self.fault: str | None = None
 
     # -- declaring variables -------------------------------------------------
@@ -210,11 +219,22 @@ class GuardedSlave(Fmi2Slave):
 
     # -- FMI calls -------------------------------------------------------------
     def setup_experiment(self, start_time: float, *args: Any) -> None:
+        if self.initialized or self.terminated:
+            self.refuse("fmi2SetupExperiment called after initialisation: call fmi2Reset first")
+            return
         self.time = self.start_time = float(start_time)
         self.invalidate()
 
+    def enter_initialization_mode(self) -> None:
+        if self.initialized or self.terminated:
+            self.refuse("fmi2EnterInitializationMode called twice: call fmi2Reset first")
+
     def exit_initialization_mode(self) -> None:
-        self.initialized = True
+        if not self.terminated:
+            self.initialized = True
+
+    def terminate(self) -> None:
+        self.terminated = True
 
     def get_real(self, vrs: list[int]) -> list[float]:
         self._refresh_safely()
@@ -233,6 +253,11 @@ class GuardedSlave(Fmi2Slave):
             self.refuse(f"computing the outputs at t = {self.time:g} s failed: {type(exc).__name__}: {exc}")
 
     def do_step(self, current_time: float, step_size: float) -> bool:
+        if not self.initialized or self.terminated:
+            when = "after fmi2Terminate" if self.terminated else (
+                "before initialisation (fmi2EnterInitializationMode, fmi2ExitInitializationMode)")
+            self.log(f"fmi2DoStep at t = {current_time:g} s refused: called {when}", Fmi2Status.error)
+            return False
         if self.fault is not None:
             self.log(f"step at t = {current_time:g} s discarded: {self.fault}", Fmi2Status.discard)
             return False
@@ -259,6 +284,7 @@ class GuardedSlave(Fmi2Slave):
             "time": self.time,
             "start_time": self.start_time,
             "initialized": self.initialized,
+            "terminated": self.terminated,
             "fault": self.fault,
             "values": dict(self.values),
             "model": None,
@@ -275,6 +301,7 @@ class GuardedSlave(Fmi2Slave):
             self.time = float(state["time"])
             self.start_time = float(state["start_time"])
             self.initialized = bool(state["initialized"])
+            self.terminated = bool(state.get("terminated", False))
             self.fault = state["fault"]
             self.values = dict(state["values"])
             self.invalidate()
