@@ -28,7 +28,8 @@ from fmu_controller.base import Controller, ControllerOutput
 from fmu_controller.config import DFLConfig, MHHinfConfig
 from fmu_controller.dfl import DFLController
 from fmu_controller.mh_hinf import MovingHorizonHinf
-from fmu_controller.reference import EightReference, FlatReference
+from fmu_controller.reference import FlatReference
+from fmu_controller.references import build_reference
 from plant_models.parameters import RobotParameters
 from plant_models.robot import STATE_NAMES, Robot
 
@@ -40,10 +41,9 @@ Observer = Callable[[Sequence[float]], None]
 
 
 def make_reference(spec: ReferenceSpec, model: RobotParameters) -> FlatReference:
-    """The flat reference of a scenario; u_d is computed with the controller's ``model``."""
-    if spec.kind == "eight":
-        return EightReference(model, **spec.params)
-    raise ValueError(f"unknown reference kind {spec.kind!r}")
+    """The flat reference of a scenario, time-scaled as resolved at load; u_d is computed with
+    the controller's ``model`` (the same object the controller FMU builds)."""
+    return build_reference(spec.definition if spec.definition is not None else spec.plain(), model)
 
 
 def make_controller(spec: ControllerSpec, reference: FlatReference) -> Controller:

@@ -143,10 +143,15 @@ class Slave:
     def exit_initialization_mode(self) -> None:
         self._call("fmi2ExitInitializationMode", self._fmu.exitInitializationMode)
 
-    def set(self, names: Sequence[str], values: Sequence[float]) -> None:
-        """fmi2SetReal / fmi2SetInteger on the named variables (grouped by type)."""
-        reals = [(n, v) for n, v in zip(names, values, strict=True) if self.variables[n].type == "Real"]
-        ints = [(n, v) for n, v in zip(names, values, strict=True) if self.variables[n].type != "Real"]
+    def set(self, names: Sequence[str], values: Sequence[float | str]) -> None:
+        """fmi2SetReal / fmi2SetInteger / fmi2SetString on the named variables (grouped by type)."""
+        typed = [(n, v, self.variables[n].type) for n, v in zip(names, values, strict=True)]
+        reals = [(n, v) for n, v, kind in typed if kind == "Real"]
+        texts = [(n, v) for n, v, kind in typed if kind == "String"]
+        ints = [(n, v) for n, v, kind in typed if kind not in ("Real", "String")]
+        if texts:
+            ns, vs = zip(*texts, strict=True)
+            self._call("fmi2SetString", self._fmu.setString, self._vrs(ns), [str(v) for v in vs])
         if reals:
             ns, vs = zip(*reals, strict=True)
             self._call("fmi2SetReal", self._fmu.setReal, self._vrs(ns), [float(v) for v in vs])

@@ -20,18 +20,19 @@ import numpy as np
 
 from cosim.expect import Expectation, read_expectations
 from cosim.manipulators import InputManipulator
+from cosim.reference_table import EIGHT_DEFAULTS, ReferenceSpec, read_reference, resolve_reference
 from cosim.signals import SIGNAL_KINDS, Signal, TableSignal, make_signal
 from cosim.toml_table import MULTIPLE_TOL, ScenarioError, Table, describe, is_multiple, read_toml
 from cosim.wiring import EventSpec, FMUSpec, Link, Wiring
 
-__all__ = ["MULTIPLE_TOL", "Scenario", "ScenarioError", "load_scenario"]
+__all__ = ["EIGHT_DEFAULTS", "MULTIPLE_TOL", "ReferenceSpec", "Scenario", "ScenarioError", "load_scenario"]
 from fmu_controller.config import DFL_GAIN_SETS, DFLConfig, MHHinfConfig
+from fmu_controller.references import KINDS
 from plant_models.parameters import RobotParameters
 
 #: The disturbance inputs of the plant, in the order of :meth:`Scenario.disturbance`.
 INPUTS: tuple[str, ...] = ("w1", "w2")
-REFERENCE_KINDS: tuple[str, ...] = ("eight",)
-EIGHT_DEFAULTS: dict[str, float] = {"a1": 2.0, "a2": 0.5, "a3": 7.0}
+REFERENCE_KINDS: tuple[str, ...] = tuple(KINDS)
 CONTROLLER_KINDS: tuple[str, ...] = ("mh_hinf", "dfl")
 INITIAL_MODES: tuple[str, ...] = ("error", "absolute")
 DEFAULT_STEP = 0.01  # base communication step [s]
@@ -64,19 +65,6 @@ class PlantSpec:
     robot: RobotParameters
     integration_step: float
     initial: InitialState
-
-
-@dataclass(frozen=True)
-class ReferenceSpec:
-    """The reference trajectory.
-
-    Attributes:
-        kind: "eight".
-        params: for "eight": a1 [m], a2 [m], a3 [s], always all three.
-    """
-
-    kind: str
-    params: dict[str, float]
 
 
 @dataclass(frozen=True)
@@ -193,13 +181,6 @@ def _read_plant(tab: Table, base_step: float) -> PlantSpec:
     init.finish()
     tab.finish()
     return PlantSpec(robot, h, InitialState(mode, value))  # type: ignore[arg-type]
-
-
-def _read_reference(tab: Table) -> ReferenceSpec:
-    kind = tab.string("kind", "eight", choices=REFERENCE_KINDS)
-    params = {name: tab.number(name, default, positive=True) for name, default in EIGHT_DEFAULTS.items()}
-    tab.finish()
-    return ReferenceSpec(kind, params)
 
 
 def _read_mh_hinf(tab: Table, plant: RobotParameters) -> MHHinfConfig:
@@ -339,8 +320,13 @@ def load_scenario(path: str | Path) -> Scenario:
         raise head.error("stop_time", expected, describe(stop_time))
     head.finish()
     plant = _read_plant(root.subtable("plant"), step)
-    reference = _read_reference(root.subtable("reference"))
+    reference_tab = root.subtable("reference")
+    reference = read_reference(reference_tab)
     controller = _read_controller(root.subtable("controller", required=True), step, plant.robot)
+    config = controller.config
+    reach = max(controller.step, config.Ts if isinstance(config, MHHinfConfig) else 0.0)
+    # the controller reads the reference up to one sampling interval past the stop (13)
+    reference = resolve_reference(reference, reference_tab, controller.model, stop_time + reach)
     wiring = Wiring(root, step, stop_time, controller.kind)
     disturbances = tuple(
         _read_disturbance(item, stop_time, step, wiring) for item in root.tables("disturbance")

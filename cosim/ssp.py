@@ -30,7 +30,7 @@ from pathlib import Path
 from cosim.ecos import SSC_NS, SSD_NS, add_parameter_set, fmu_variable_types
 from cosim.engine import initial_state, make_reference
 from cosim.scenario import Scenario
-from cosim.system import FMU_NAMES, controller_parameters, plant_parameters
+from cosim.system import FMU_NAMES, controller_parameters, plant_parameters, reference_parameters
 from cosim.wiring import Link, fmu_variables_of
 
 #: The name of the parameter set holding the scenario's values.
@@ -59,9 +59,10 @@ def check_exportable(scenario: Scenario) -> None:
     outside = [lk for lk in scenario.links if {lk.source, lk.target} - set(COMPONENTS)]
     if outside:
         problems.append(f"it connects instances other than plant and controller: {outside}")
-    if scenario.reference.kind != "eight":
+    if "reference" in reference_parameters(scenario):
         kind = scenario.reference.kind
-        problems.append(f"the FMUs implement the eight-shaped reference only, not {kind!r}")
+        problems.append(f"its reference ({kind}, or time-scaled) is a String parameter; the SSP export "
+                        "carries the plain eight's a1, a2, a3 only")
     if problems:
         raise ValueError(
             f"scenario {scenario.name!r} cannot be exported as SSP: " + "; ".join(problems) + ". "

@@ -23,6 +23,7 @@ from cosim.master import Connection, Execution, Member
 from cosim.results import COLUMNS
 from cosim.scenario import Scenario
 from fmu_controller.config import DFLConfig, MHHinfConfig
+from fmu_controller.references import to_json
 from plant_models.robot import STATE_NAMES
 
 #: The model name (and file stem) of the FMU for the plant and for each controller kind.
@@ -49,11 +50,21 @@ def plant_parameters(scenario: Scenario, xi0: Sequence[float]) -> dict[str, floa
     return params
 
 
-def controller_parameters(scenario: Scenario) -> dict[str, float]:
+def reference_parameters(scenario: Scenario) -> dict[str, float | str]:
+    """The controller FMU's reference parameters: a1, a2, a3 for the plain eight, else the
+    resolved definition as the JSON String parameter ``reference``."""
+    ref = scenario.reference
+    definition = ref.definition if ref.definition is not None else ref.plain()
+    if definition == {"kind": "eight", **ref.params}:
+        return dict(ref.params)
+    return {"reference": to_json(definition)}
+
+
+def controller_parameters(scenario: Scenario) -> dict[str, float | str]:
     """The controller FMU's parameters: its model, the reference, and its tuning."""
     spec = scenario.controller
     model = spec.model
-    params = {"m": model.m, "I": model.I, "b": model.b, "l": model.l, **scenario.reference.params}
+    params = {"m": model.m, "I": model.I, "b": model.b, "l": model.l, **reference_parameters(scenario)}
     config = spec.config
     if isinstance(config, MHHinfConfig):
         params.update(
@@ -90,10 +101,6 @@ def recorded_columns(scenario: Scenario) -> list[str]:
 
 def build_execution(scenario: Scenario, fmu_dir: Path) -> tuple[Execution, Callable[[float], list[float]]]:
     """The execution of ``scenario`` on the FMUs in ``fmu_dir``, and the reference columns."""
-    if scenario.reference.kind != "eight":
-        raise ValueError(
-            f"the FMUs implement the eight-shaped reference only, not {scenario.reference.kind!r}"
-        )
     reference = make_reference(scenario.reference, scenario.controller.model)
     plant = Slave(fmu_dir / f"{FMU_NAMES['plant']}.fmu", "plant")
     controller = Slave(fmu_dir / f"{FMU_NAMES[scenario.controller.kind]}.fmu", "controller")

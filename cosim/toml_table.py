@@ -146,6 +146,13 @@ class Table:
             raise self.error(name, expected, describe(value))
         return value
 
+    def boolean(self, name: str, default: bool | Required = REQUIRED) -> bool:
+        """A TOML boolean (true or false)."""
+        value = self._take(name, default, "true or false")
+        if not isinstance(value, bool):
+            raise self.error(name, "true or false", describe(value))
+        return value
+
     def string(
         self, name: str, default: str | Required = REQUIRED, *, choices: tuple[str, ...] | None = None,
         allow_empty: bool = False,

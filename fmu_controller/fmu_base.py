@@ -16,7 +16,8 @@ from typing import Any
 import numpy as np
 
 from fmu_controller.base import Controller, ControllerOutput, same_instant
-from fmu_controller.reference import EightReference
+from fmu_controller.reference import EightReference, FlatReference
+from fmu_controller.references import from_json
 from plant_models.fmi_slave import GuardedSlave
 from plant_models.parameters import RobotParameters
 from plant_models.robot import STATE_NAMES, STATE_TEXT, STATE_UNITS
@@ -38,6 +39,13 @@ class ControllerSlave(GuardedSlave):
         self.add_parameter("a1", 2.0, "m", "eight-shaped reference x_d = a1 sin(t/a3): amplitude")
         self.add_parameter("a2", 0.5, "m", "eight-shaped reference y_d = a2 sin(t/(2 a3)): amplitude")
         self.add_parameter("a3", 7.0, "s", "eight-shaped reference: time scale")
+        self.add_string_parameter(
+            "reference",
+            "",
+            "the reference as a JSON definition (fmu_controller.references: eight, circle, polyline, "
+            "waypoints, time scale); empty: the eight of a1, a2, a3",
+            self._check_reference,
+        )
         for name, unit, text in zip(STATE_NAMES, STATE_UNITS, STATE_TEXT, strict=True):
             self.add_input(name, 0.0, unit, f"measured {text}")
         self.add_output("tau1", lambda: float(self.output.tau[0]), "N.m", "commanded torque of wheel 1")
@@ -88,9 +96,21 @@ class ControllerSlave(GuardedSlave):
     def model_tau_max(self) -> float:
         return RobotParameters().tau_max
 
-    def reference(self) -> EightReference:
+    def reference(self) -> FlatReference:
+        text = self.texts["reference"]
+        if text:
+            return from_json(text, self.model())
         v = self.values
         return EightReference(self.model(), v["a1"], v["a2"], v["a3"])
+
+    def _check_reference(self, text: str) -> str | None:
+        if not text:
+            return None
+        try:
+            from_json(text, RobotParameters())
+        except (ValueError, TypeError, KeyError) as err:
+            return f"not a reference definition: {err}"
+        return None
 
     def make_controller(self) -> Controller:
         raise NotImplementedError

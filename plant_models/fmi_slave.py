@@ -23,13 +23,14 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Status
 
 from plant_models import __version__
 from plant_models.timing import same_instant
 
 Check = Callable[[float], str | None]
+TextCheck = Callable[[str], str | None]
 
 
 def positive(value: float) -> str | None:
@@ -65,6 +66,7 @@ class GuardedSlave(Fmi2Slave):
         super().__init__(**kwargs)
         self.units: dict[str, str] = {}
         self.values: dict[str, float] = {}
+        self.texts: dict[str, str] = {}
         self.parameters: set[str] = set()
         self.tunable: set[str] = set()
         self.dependencies: dict[str, tuple[str, ...] | None] = {}
@@ -139,6 +141,22 @@ class GuardedSlave(Fmi2Slave):
             )
         )
 
+    def add_string_parameter(self, name: str, start: str, description: str, check: TextCheck) -> None:
+        """A fixed String parameter, checked with ``check``; its value is kept in ``texts``."""
+        self.texts[name] = start
+        self.parameters.add(name)
+        self.register_variable(
+            String(
+                name,
+                start=start,
+                causality=Fmi2Causality.parameter,
+                variability=Fmi2Variability.fixed,
+                description=description,
+                getter=lambda: self.texts[name],
+                setter=lambda v: self._set_text(name, str(v), check),
+            )
+        )
+
     def add_output(
         self,
         name: str,
@@ -202,6 +220,19 @@ class GuardedSlave(Fmi2Slave):
         elif is_parameter:
             self.invalidate()
 
+    def _set_text(self, name: str, value: str, check: TextCheck) -> None:
+        if self.initialized:
+            self.refuse(f"parameter {name} cannot change after initialisation (variability fixed)")
+            return
+        if self.texts[name] == value:
+            return
+        problem = check(value)
+        if problem is not None:
+            self.refuse(f"{name} refused: {problem}")
+            return
+        self.texts[name] = value
+        self.invalidate()
+
     def refuse(self, message: str) -> None:
         """Log ``message`` as an error and make the next step return fmi2Discard."""
         self.log(message, Fmi2Status.error)
@@ -261,6 +292,7 @@ class GuardedSlave(Fmi2Slave):
             "initialized": self.initialized,
             "fault": self.fault,
             "values": dict(self.values),
+            "texts": dict(self.texts),
             "model": None,
         }
         try:
@@ -277,6 +309,7 @@ class GuardedSlave(Fmi2Slave):
             self.initialized = bool(state["initialized"])
             self.fault = state["fault"]
             self.values = dict(state["values"])
+            self.texts = dict(state.get("texts", self.texts))
             self.invalidate()
             if state["model"] is not None:
                 self.restore(state["model"])

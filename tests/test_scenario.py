@@ -216,7 +216,7 @@ MUTATIONS: list[tuple[str, str, str, str]] = [
     ("unknown initial key", 'mode = "error"', 'mode = "error"\nspeed = 1.0', "plant.initial_state.speed"),
     ("short initial value", "value = [0.0, -1.0,", "value = [", "plant.initial_state.value"),
     ("string in initial value", "0.3141592653589793", '"pi/10"', "plant.initial_state.value[2]"),
-    ("unknown reference", 'kind = "eight"', 'kind = "circle"', "reference.kind"),
+    ("unknown reference", 'kind = "eight"', 'kind = "spiral"', "reference.kind"),
     ("zero a3", "a3 = 7.0", "a3 = 0", "reference.a3"),
     ("unknown controller", 'kind = "mh_hinf"', 'kind = "pid"', "controller.kind"),
     ("missing controller kind", 'kind = "mh_hinf"\n', "", "controller.kind"),
