@@ -144,6 +144,17 @@ def cmd_export_ssp(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_reference(args: argparse.Namespace) -> int:
+    from cosim.reference_check import check_lines, write_reference_figure
+
+    scenario = load_scenario(args.scenario)
+    print("\n".join(check_lines(scenario)))
+    out = args.out / f"{scenario.name}_reference.png"
+    print(f"wrote {write_reference_figure(scenario, out)}")
+    assert scenario.reference.report is not None
+    return EXIT_OK if scenario.reference.report.feasible else EXIT_FAILED
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="wmr-cosim",
@@ -190,6 +201,16 @@ def build_parser() -> argparse.ArgumentParser:
     ssp.add_argument("-o", "--output", type=Path, required=True, help="the .ssp file to write")
     ssp.add_argument("--fmu-dir", type=Path, default=DEFAULT_FMU_DIR, help="as for run")
     ssp.set_defaults(func=cmd_export_ssp, quiet=True)
+    ref = sub.add_parser(
+        "reference",
+        help="check the scenario's reference (|u_d| against tau_max, lowest speed, curvature, time scale) "
+        "and draw u_d against the limits; exit 1 if it is not feasible",
+    )
+    ref.add_argument("scenario", type=Path, metavar="SCENARIO", help="scenario TOML file")
+    ref.add_argument(
+        "--out", type=Path, default=Path("results"), help="folder for <name>_reference.png (default results/)"
+    )
+    ref.set_defaults(func=cmd_reference)
     return parser
 
 

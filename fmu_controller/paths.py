@@ -210,8 +210,8 @@ class PolylineReference(PiecewiseReference):
             straight = lengths[i] - d * (turn_before + turn_after)
             if straight < 0:
                 raise ValueError(
-                    f"{owner}.turn_distance must leave every line at least as long as its turns take "
-                    f"(2 turn_distance between two turns), got {d!r} m with line {i} {lengths[i]:.6g} m long"
+                    f"{owner}.turn_distance must be at most half of every line between two turns (all of "
+                    f"a line with one turn), got {d!r} m with line {i} {lengths[i]:.6g} m long"
                 )
             add(_line(pts[i] + (d * dirs[i] if turn_before else 0.0), v * dirs[i]), straight / v)
             if turn_after:
