@@ -209,6 +209,8 @@ def test_model_description(built_fmus, name):
         assert v.description, f"{v.name} has no description"
         if v.type == "Real":
             assert v.unit in declared, f"{v.name}: unit {v.unit!r} not in UnitDefinitions"
+        elif v.type == "String":  # the controllers' reference definition
+            assert (v.name, v.causality, v.variability) == ("reference", "parameter", "fixed"), v.name
         else:
             assert v.type == "Integer", v.name
             expected = "discrete" if v.causality in ("output", "input", "local") else "fixed"

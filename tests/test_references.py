@@ -20,6 +20,7 @@ from fmu_controller.reference import EightReference, FlatReference, wrap_angle
 from fmu_controller.references import build_reference, from_json, to_json
 from fmu_controller.time_scaling import scaled
 from plant_models import RobotParameters, dynamics
+from tests.fmu_support import built_fmus  # noqa: F401 - the session fixture
 
 ROBOT = RobotParameters()
 ROOT = Path(__file__).resolve().parent.parent
@@ -308,3 +309,38 @@ def test_run_refuses_an_impossible_request_and_writes_nothing(tmp_path: Path) ->
     done = _cli("run", "bad.toml", "--engine", "python", "--out", "out", cwd=tmp_path)
     assert done.returncode == 2 and done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_controller_fmu_takes_a_reference_definition_and_refuses_a_bad_one(
+    built_fmus: dict[str, Path],  # noqa: F811
+) -> None:
+    from cosim.fmi import Slave
+
+    circle = {"kind": "circle", "radius": 0.8, "speed": 0.35, "clockwise": True}
+    cases = [
+        (to_json(circle), None),
+        (
+            to_json({"kind": "waypoints", "points": [[0, 0], [0, 0], [1, 1]], "speed": 1.0}),
+            "point 1 equal to",
+        ),
+        ("not json", "not JSON"),
+    ]
+    for text, refusal in cases:
+        slave = Slave(built_fmus["DFLController"], "c")
+        try:
+            slave.instantiate()
+            slave.setup_experiment(0.0)
+            slave.enter_initialization_mode()
+            slave.set(["reference"], [text])
+            slave.exit_initialization_mode()
+            status = slave.do_step(0.0, 0.01)
+            if refusal is None:
+                assert status == 0
+                got = slave.get(["x_d", "y_d", "phi_d", "v_d", "omega_d"])
+                expected = CircleReference(ROBOT, 0.8, 0.35, clockwise=True).at(0.01)[0]
+                assert np.array_equal(np.array(got), expected)
+            else:
+                assert status == 2  # fmi2Discard, the reason logged at error level
+                assert any(e.status == 3 and refusal in e.message for e in slave.log), slave.log
+        finally:
+            slave.free()
