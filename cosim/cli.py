@@ -128,12 +128,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def cmd_export_ssp(args: argparse.Namespace) -> int:
     from cosim.fmu_build import BuildError, build
-    from cosim.ssp import export_ssp
-    from cosim.system import fmus_needed
+    from cosim.ssp import export_fmus, export_ssp
 
     scenario = load_scenario(args.scenario)
     try:
-        build(fmus_needed([scenario]), args.fmu_dir, log=lambda _msg: None)
+        build(export_fmus(scenario), args.fmu_dir, log=lambda _msg: None)
     except BuildError as exc:
         raise RunError(f"building the FMUs failed: {exc}") from exc
     try:

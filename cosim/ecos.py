@@ -316,6 +316,20 @@ def read_ecos_csv(path: Path) -> dict[str, list[float | int | str]]:
     return cols
 
 
+def write_csv_config(path: Path, variables: Mapping[str, Sequence[str]]) -> Path:
+    """An Ecos CSV configuration (``--csvConfig``, a ``.xml`` file) logging only ``variables``
+    ({component: [variable, ...]}). Ecos writes String values unquoted, so a String holding a
+    comma (the JSON parameters of a SignalSource) breaks its CSV unless it is left out."""
+    root = ET.Element("ecos:CsvConfig")
+    components = ET.SubElement(root, "ecos:components")
+    for component, names in variables.items():
+        element = ET.SubElement(components, "ecos:component", {"name": component})
+        for name in names:
+            ET.SubElement(element, "ecos:variable", {"name": name})
+    ET.ElementTree(root).write(path, encoding="UTF-8", xml_declaration=True)
+    return path
+
+
 def _truncate_csv(path: Path, stop: float, step: float) -> None:
     with open(path, newline="") as fh:
         lines = fh.read().splitlines(keepends=True)
@@ -338,12 +352,14 @@ def run_ecos(
     extra_args: Sequence[str] = (),
     pin_at_exit: Sequence[str] = PIN_AT_EXIT,
     keep_scratch: bool = False,
+    logged: Mapping[str, Sequence[str]] | None = None,
 ) -> Path:
     """Simulate an .fmu, an .ssp archive or an unpacked SSP directory with the ecos CLI.
 
     start_values: {"var": v} for a lone FMU (or "instance::var"), {"component::var": v} for an SSP.
         Applied in initialization mode via an SSP parameter set (works for inputs and parameters).
     parameter_set: name of a parameter set already defined in the SSP (merged with start_values).
+    logged: {component: [variable, ...]} to write to the CSV (default: every variable).
     Returns the path of the CSV (out_dir/<stem>.csv).  Raises EcosError on a non-zero exit, on a
     signal (ecos segfaults on many FMU errors), or when the FMU logged one of `fail_on`.
     """
@@ -408,6 +424,8 @@ def run_ecos(
             cmd.append("--noParallel")
         if set_name:
             cmd += ["--parameterSet", set_name]
+        if logged is not None:
+            cmd += ["--csvConfig", str(write_csv_config(scratch / "csv_config.xml", logged))]
         cmd += list(extra_args)
 
         proc = subprocess.Popen(

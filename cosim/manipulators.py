@@ -81,3 +81,26 @@ class InputManipulator:
         return any(
             e.action == "reset" and e.active(t) for e in self.events[i + 1 :]
         )
+
+
+def event_definition(event: Event) -> dict[str, object]:
+    """An event as JSON-ready values (``until`` left out when it is +inf, the default)."""
+    out: dict[str, object] = {"time": event.time, "action": event.action, "value": event.value}
+    if math.isfinite(event.until):
+        out["until"] = event.until
+    return out
+
+
+def event_from_definition(definition: object) -> Event:
+    """The event of an :func:`event_definition`; ValueError if it is not one."""
+    keys = {"time", "action", "value", "until"}
+    if not isinstance(definition, dict) or not {"time", "action"} <= set(definition) <= keys:
+        raise ValueError("an event definition is an object with 'time', 'action' and maybe 'value', 'until'")
+    if definition["action"] not in ACTIONS:
+        raise ValueError(f"unknown event action {definition['action']!r}; valid: {', '.join(ACTIONS)}")
+    numbers = {k: definition[k] for k in ("time", "value", "until") if k in definition}
+    for key, value in numbers.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isnan(value):
+            raise ValueError(f"event {key} must be a number, got {value!r}")
+    return Event(float(numbers["time"]), str(definition["action"]), float(numbers.get("value", 0.0)),
+                 float(numbers.get("until", math.inf)))

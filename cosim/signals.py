@@ -405,3 +405,43 @@ def make_signal(kind: str, params: dict[str, object], base_dir: Path, base_step:
         return cls(**params)  # type: ignore[arg-type]
     except TypeError as err:
         raise ValueError(f"bad parameters for a {kind!r} signal: {err}") from None
+
+
+def signal_definition(signal: WindowedSignal) -> dict[str, object]:
+    """A signal as JSON-ready values: ``{"kind": …, <field>: <value>, …}``.
+
+    The fields are the dataclass's own (a table's ``times`` and ``samples`` as lists); a
+    ``stop`` of +inf is left out (it is the default). :func:`signal_from_definition` builds
+    an equal signal back: this is how a signal travels to the SignalSource FMU.
+    """
+    kinds = [kind for kind, cls in SIGNAL_KINDS.items() if type(signal) is cls]
+    if not kinds:
+        raise ValueError(f"{type(signal).__name__} is not one of the signal kinds {', '.join(SIGNAL_KINDS)}")
+    out: dict[str, object] = {"kind": kinds[0]}
+    for f in fields(signal):
+        value = getattr(signal, f.name)
+        if not f.init or value is None or (f.name == "stop" and value == math.inf):
+            continue
+        out[f.name] = value.tolist() if isinstance(value, np.ndarray) else value
+    return out
+
+
+def signal_from_definition(definition: object) -> WindowedSignal:
+    """The signal of a :func:`signal_definition` (e.g. read back from JSON).
+
+    Raises:
+        ValueError: not a mapping with a known ``kind``, unknown or missing fields, or values
+            the signal rejects (the message says which).
+    """
+    if not isinstance(definition, dict) or definition.get("kind") not in SIGNAL_KINDS:
+        raise ValueError(f"a signal definition is an object with a 'kind' of {', '.join(SIGNAL_KINDS)}")
+    params = {k: v for k, v in definition.items() if k != "kind"}
+    cls = SIGNAL_KINDS[str(definition["kind"])]
+    allowed = [f.name for f in fields(cls) if f.init]
+    unknown = sorted(set(params) - set(allowed))
+    if unknown:
+        raise ValueError(f"unknown fields {', '.join(unknown)} of a {definition['kind']!r} signal")
+    try:
+        return cls(**params)
+    except TypeError as err:
+        raise ValueError(f"bad fields of a {definition['kind']!r} signal: {err}") from None

@@ -1,16 +1,23 @@
 """A scenario as an SSP 1.0 archive (``.ssp``): the plant and controller FMUs, their connections,
-the scenario's parameter values as one parameter set, and the default experiment.
+the scenario's disturbances as signal-source FMUs, the parameter values as one parameter set,
+and the default experiment.
 
-The archive holds ``SystemStructure.ssd`` and the two FMUs under ``resources/``::
+The archive holds ``SystemStructure.ssd`` and the FMUs under ``resources/``::
 
-    plant       resources/WMRPlant.fmu
-    controller  resources/MHHinfController.fmu (or DFLController.fmu)
+    plant                 resources/WMRPlant.fmu
+    controller            resources/MHHinfController.fmu (or DFLController.fmu)
+    <instance>_<input>    resources/SignalSource.fmu, one component per disturbed input
 
-Only the closed loop of :attr:`Scenario.links` between those two is expressible: SSP 1.0 has no
-signal sources, so a scenario with disturbances or events (signals the master computes), or with
-FMUs of its own, is refused with a ValueError. The parameter values (the robot and its initial
-state ξ(0), the controller's model, reference and tuning) form the parameter set
-:data:`PARAMETER_SET`, which a tool applies on request (Ecos: ``--parameterSet scenario``).
+SSP 1.0 has no signal sources of its own (and Ecos reads no signal dictionaries), so the
+signals and events of a scenario that act on an input nothing else feeds (the plant's w1 and
+w2) travel as a SignalSource component (:mod:`cosim.fmu_signal`) whose String parameters
+``signals`` and ``events`` carry their definitions as JSON, with its output ``y`` connected to
+that input: ``plant_w1.y → plant.w1``. What SSP cannot hold is refused with a ValueError:
+signals or events on an input a connection feeds (the master adds them to the connected value;
+an SSP connection only copies), on a parameter, and FMUs the scenario adds. The parameter
+values (the robot and its initial state ξ(0), the controller's model, reference and tuning,
+the signal definitions) form the parameter set :data:`PARAMETER_SET`, which a tool applies on
+request (Ecos: ``--parameterSet scenario``).
 
 The XML is written as Ecos reads it: literal ``ssd:``/``ssc:``/``ssv:`` prefixes, ``version="1.0"``
 and every connected variable declared as a connector of its component. SSP 1.0 has one
@@ -29,14 +36,19 @@ from pathlib import Path
 
 from cosim.ecos import SSC_NS, SSD_NS, add_parameter_set, fmu_variable_types
 from cosim.engine import initial_state, make_reference
+from cosim.fmu_signal import SignalSource
 from cosim.scenario import Scenario
-from cosim.system import FMU_NAMES, controller_parameters, plant_parameters
-from cosim.wiring import Link, fmu_variables_of
+from cosim.system import FMU_NAMES, controller_parameters, fmus_needed, plant_parameters
+from cosim.wiring import Link, builtin_variables, fmu_variables_of
 
 #: The name of the parameter set holding the scenario's values.
 PARAMETER_SET = "scenario"
-#: The components of the archive, in the order they are written.
+#: The scenario's own components, written first.
 COMPONENTS = ("plant", "controller")
+#: The model name (and file stem) of the signal-source FMU.
+SOURCE_FMU = "SignalSource"
+#: The output of a signal-source component.
+SOURCE_OUTPUT = "y"
 
 
 def _ssd(tag: str) -> str:
@@ -44,18 +56,33 @@ def _ssd(tag: str) -> str:
     return f"{{{SSD_NS}}}{tag}"
 
 
+def manipulated_inputs(scenario: Scenario) -> list[tuple[str, str]]:
+    """The (instance, input) pairs the scenario's disturbances and events act on, sorted."""
+    return sorted(scenario.manipulators())
+
+
+def source_component(instance: str, variable: str) -> str:
+    """The name of the signal-source component that drives ``instance.variable``."""
+    return f"{instance}_{variable}"
+
+
 def check_exportable(scenario: Scenario) -> None:
-    """Raise ValueError if ``scenario`` needs more than the plant–controller loop SSP can hold."""
+    """Raise ValueError if ``scenario`` needs more than SSP can hold (see the module docstring)."""
     problems = []
     if scenario.fmus:
         names = ", ".join(f.name for f in scenario.fmus)
         problems.append(f"it adds FMUs of its own ({names}); only 'plant' and 'controller' are exported")
-    if scenario.disturbances:
-        inputs = ", ".join(sorted({f"{d.instance}.{d.input}" for d in scenario.disturbances}))
-        problems.append(f"it has disturbances (on {inputs})")
-    if scenario.events:
-        inputs = ", ".join(sorted({f"{e.instance}.{e.variable}" for e in scenario.events}))
-        problems.append(f"it has events (on {inputs})")
+    fed = {(lk.target, lk.input) for lk in scenario.links}
+    causality = builtin_variables(scenario.controller.kind)
+    for instance, variable in manipulated_inputs(scenario):
+        where = f"{instance}.{variable}"
+        if causality.get(instance, {}).get(variable) != "input":
+            problems.append(f"it has disturbances or events on {where}, which is not an input")
+        elif (instance, variable) in fed:
+            problems.append(
+                f"it has disturbances or events on {where}, which a connection feeds (an SSP "
+                "connection copies a value; it cannot add a signal to it)"
+            )
     outside = [lk for lk in scenario.links if {lk.source, lk.target} - set(COMPONENTS)]
     if outside:
         problems.append(f"it connects instances other than plant and controller: {outside}")
@@ -65,27 +92,46 @@ def check_exportable(scenario: Scenario) -> None:
     if problems:
         raise ValueError(
             f"scenario {scenario.name!r} cannot be exported as SSP: " + "; ".join(problems) + ". "
-            "The SSP holds the plant and controller FMUs and their connections only; SSP 1.0 has no "
-            "signal sources here, so disturbances and events (which the Python master computes) "
-            "have no place in it."
+            "The SSP holds the plant and controller FMUs, their connections, and signal-source "
+            "FMUs for the signals and events on inputs nothing else feeds."
         )
 
 
+def export_fmus(scenario: Scenario) -> list[str]:
+    """The model names of the FMUs the archive of ``scenario`` holds (to build before exporting)."""
+    return [*fmus_needed([scenario]), *([SOURCE_FMU] if manipulated_inputs(scenario) else [])]
+
+
 def fmu_sources(scenario: Scenario, fmu_dir: Path) -> dict[str, Path]:
-    """{component: built FMU file} of the scenario's plant and controller."""
-    kinds = {"plant": "plant", "controller": scenario.controller.kind}
-    sources = {name: fmu_dir / f"{FMU_NAMES[kind]}.fmu" for name, kind in kinds.items()}
+    """{component: built FMU file} of the scenario's plant, controller and signal sources."""
+    kinds = {"plant": FMU_NAMES["plant"], "controller": FMU_NAMES[scenario.controller.kind]}
+    kinds.update({source_component(*key): SOURCE_FMU for key in manipulated_inputs(scenario)})
+    sources = {name: fmu_dir / f"{model}.fmu" for name, model in kinds.items()}
     for name, path in sources.items():
         if not path.is_file():
             raise FileNotFoundError(f"{name}: no FMU at {path} (build it with cosim.fmu_build.build)")
     return sources
 
 
-def scenario_parameters(scenario: Scenario) -> dict[str, dict[str, float]]:
-    """{component: {parameter: value}}: the plant's with ξ(0), and the controller's."""
+def source_links(scenario: Scenario) -> list[Link]:
+    """``<instance>_<input>.y → instance.input`` for every input the scenario manipulates."""
+    return [Link(source_component(i, v), SOURCE_OUTPUT, i, v) for i, v in manipulated_inputs(scenario)]
+
+
+def scenario_parameters(scenario: Scenario) -> dict[str, dict[str, float | str]]:
+    """{component: {parameter: value}}: the plant's with ξ(0), the controller's, and each
+    signal source's JSON ``signals`` and ``events``."""
     reference = make_reference(scenario.reference, scenario.controller.model)
     xi0 = initial_state(scenario, reference)
-    return {"plant": plant_parameters(scenario, xi0), "controller": controller_parameters(scenario)}
+    params: dict[str, dict[str, float | str]] = {
+        "plant": dict(plant_parameters(scenario, xi0)),
+        "controller": dict(controller_parameters(scenario)),
+    }
+    for instance, variable in manipulated_inputs(scenario):
+        signals = [d.signal for d in scenario.disturbances if (d.instance, d.input) == (instance, variable)]
+        events = [e.event for e in scenario.events if (e.instance, e.variable) == (instance, variable)]
+        params[source_component(instance, variable)] = dict(SignalSource.encode(signals, events))
+    return params
 
 
 def connectors_of(
@@ -132,17 +178,17 @@ def _add_connections(system: ET.Element, links: Sequence[Link]) -> None:
 
 def system_structure(scenario: Scenario, sources: Mapping[str, Path]) -> ET.ElementTree:
     """The SystemStructure.ssd of ``scenario`` whose components run the FMU files ``sources``."""
+    links = [*scenario.links, *source_links(scenario)]
     causalities = {name: fmu_variables_of(path) for name, path in sources.items()}
-    connectors = connectors_of(scenario.links, causalities)
+    connectors = connectors_of(links, causalities)
     parameters = scenario_parameters(scenario)
     root = ET.Element(_ssd("SystemStructureDescription"), {"name": scenario.name, "version": "1.0"})
     system = ET.SubElement(root, _ssd("System"), {"name": scenario.name})
     elements = ET.SubElement(system, _ssd("Elements"))
-    for name in COMPONENTS:
-        path = sources[name]
+    for name, path in sources.items():
         component = _add_component(elements, name, f"resources/{path.name}", connectors[name])
         add_parameter_set(component, PARAMETER_SET, parameters[name], fmu_variable_types(path), name)
-    _add_connections(system, scenario.links)
+    _add_connections(system, links)
     ET.SubElement(
         root, _ssd("DefaultExperiment"), {"startTime": "0.0", "stopTime": repr(float(scenario.stop_time))}
     )
@@ -167,7 +213,7 @@ def export_ssp(scenario: Scenario, fmu_dir: Path, out: Path) -> Path:
         partial = Path(tmp) / out.name
         with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as archive:
             archive.write(ssd, "SystemStructure.ssd")
-            for path in sources.values():
+            for path in sorted(set(sources.values())):  # one copy of SignalSource.fmu for all sources
                 archive.write(path, f"resources/{path.name}", compress_type=zipfile.ZIP_STORED)
         shutil.move(partial, out)  # a failed export leaves no half-written archive
     return out
