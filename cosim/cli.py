@@ -143,6 +143,17 @@ def cmd_export_ssp(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_export_crosscheck(args: argparse.Namespace) -> int:
+    from cosim.crosscheck import CrossCheckError, export_crosscheck
+
+    scenario = load_scenario(args.scenario)
+    try:
+        export_crosscheck(scenario, args.out)
+    except CrossCheckError as exc:
+        raise RunError(str(exc)) from exc
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="wmr-cosim",
@@ -189,6 +200,17 @@ def build_parser() -> argparse.ArgumentParser:
     ssp.add_argument("-o", "--output", type=Path, required=True, help="the .ssp file to write")
     ssp.add_argument("--fmu-dir", type=Path, default=DEFAULT_FMU_DIR, help="as for run")
     ssp.set_defaults(func=cmd_export_ssp, quiet=True)
+    from cosim.crosscheck import DEFAULT_SCENARIO
+
+    xc = sub.add_parser(
+        "export-crosscheck", help="lay out the controller and robot FMUs by the FMI cross-check rules"
+    )
+    xc.add_argument("--out", type=Path, required=True, help="the folder that gets fmus/2.0/cs/...")
+    xc.add_argument(
+        "--scenario", type=Path, default=DEFAULT_SCENARIO,
+        help="the run to take the CSVs from (default: the paper's)",
+    )
+    xc.set_defaults(func=cmd_export_crosscheck, quiet=True)
     return parser
 
 

@@ -24,6 +24,7 @@ import re
 import sys
 import tempfile
 import zipfile
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from xml.etree import ElementTree as ET
@@ -97,12 +98,14 @@ if _here is not None:
 from {package}.{module} import {name} as _Model  # noqa: E402
 
 _NAMESPACE_REFS = []
+_START = {starts!r}  # parameter start values of this build (build_one's starts)
 
 
 class {name}(_Model):
     def __init__(self, **kwargs):
         _NAMESPACE_REFS.append(globals())  # see ENTRY_POINT in cosim/fmu_build.py
         super().__init__(**kwargs)
+        self.values.update(_START)
 '''
 
 
@@ -194,8 +197,15 @@ def finish_model_description(
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
 
 
-def build_one(spec: FMUSpec, out_dir: Path, package: str) -> Path:
-    """Build, finish and validate one FMU; returns its path."""
+def build_one(
+    spec: FMUSpec, out_dir: Path, package: str, starts: Mapping[str, float] | None = None
+) -> Path:
+    """Build, finish and validate one FMU; returns its path.
+
+    ``starts``: {parameter: value} that replace the class's defaults in this build (its
+    modelDescription's start values and the values an instance starts from), e.g. the
+    paper's initial state for the cross-check FMUs; None or {} for the defaults.
+    """
     import importlib
 
     from fmpy.validation import validate_fmu
@@ -207,7 +217,10 @@ def build_one(spec: FMUSpec, out_dir: Path, package: str) -> Path:
         vendor(stage, package)
         (stage / "requirements.txt").write_text("\n".join(spec.requirements) + "\n")
         script = stage / f"{spec.name}.py"
-        script.write_text(ENTRY_POINT.format(package=package, module=spec.module, name=spec.name))
+        starts = {name: float(value) for name, value in (starts or {}).items()}
+        script.write_text(
+            ENTRY_POINT.format(package=package, module=spec.module, name=spec.name, starts=starts)
+        )
         raw = stage / "raw"
         raw.mkdir()
         try:
@@ -218,6 +231,9 @@ def build_one(spec: FMUSpec, out_dir: Path, package: str) -> Path:
             module = importlib.import_module(f"{package}.{spec.module}")
             probe = getattr(module, spec.name)(instance_name="build")
             units, dependencies = probe.units, probe.dependencies
+            unknown = sorted(set(starts) - probe.parameters)
+            if unknown:
+                raise ValueError(f"no parameters {', '.join(unknown)} to give start values to")
         except Exception as exc:
             why = f"{type(exc).__name__}: {exc}"
             raise BuildError(f"{spec.name}: pythonfmu could not build it: {why}") from exc
