@@ -152,10 +152,11 @@ def export_crosscheck(
     from cosim.run import ColumnRecorder
     from cosim.system import run_fmu
 
-    if scenario.reference.kind != "eight" or scenario.fmus or scenario.controller.kind != "mh_hinf":
+    plain = not scenario.fmus and scenario.plant.fmu is None and scenario.reference.kind == "eight"
+    if not plain or scenario.controller.kind != "mh_hinf":
         raise CrossCheckError(
-            f"{scenario.path}: the cross-check exports the MH-H∞ controller and the robot of a scenario "
-            "with the eight-shaped reference and no FMUs of its own"
+            f"{scenario.path}: the cross-check exports the project's MH-H∞ controller and robot "
+            "FMUs from a scenario with the eight-shaped reference and no FMUs of its own"
         )
     out = Path(out)
     starts = start_values(scenario)

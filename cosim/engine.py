@@ -134,10 +134,10 @@ def run_python(
     ``objects`` (optional) are the objects to run, from :func:`build_objects`, for a
     caller that inspects them afterwards.
     """
-    if scenario.fmus or set(scenario.links) != set(default_links()):
+    if scenario.fmus or set(scenario.links) != set(default_links()) or scenario.plant.fmu is not None:
         raise ValueError(
             f"{scenario.path}: the python engine runs the plant and controller objects only; "
-            "this scenario adds FMUs or connections: use --engine fmu"
+            "this scenario adds FMUs or connections, or its robot is an FMU: use --engine fmu"
         )
     h = scenario.step
     n_steps = round(scenario.stop_time / h)

@@ -12,7 +12,7 @@ units are in the README of ``scenarios/``; in short: ``[scenario]`` (required), 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +22,7 @@ from cosim.expect import Expectation, read_expectations
 from cosim.manipulators import InputManipulator
 from cosim.signals import SIGNAL_KINDS, Signal, TableSignal, make_signal
 from cosim.toml_table import MULTIPLE_TOL, ScenarioError, Table, describe, is_multiple, read_toml
-from cosim.wiring import EventSpec, FMUSpec, Link, Wiring
+from cosim.wiring import EventSpec, FMUSpec, Link, Wiring, fmu_variables, missing_plant_variables
 
 __all__ = ["MULTIPLE_TOL", "Scenario", "ScenarioError", "load_scenario"]
 from fmu_controller.config import DFL_GAIN_SETS, DFLConfig, MHHinfConfig
@@ -59,11 +59,15 @@ class PlantSpec:
         robot: physical parameters of (1) and the actuator limit (2).
         integration_step: longest internal RK4 step [s], ≤ the scenario's base step.
         initial: the initial state.
+        fmu: a robot FMU of the user's that replaces WMRPlant.fmu (``[plant] fmu``), or None.
+        fmu_parameters: values of that FMU's own parameters (``[plant.parameters]``).
     """
 
     robot: RobotParameters
     integration_step: float
     initial: InitialState
+    fmu: Path | None = None
+    fmu_parameters: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -182,7 +186,39 @@ class Scenario:
         }
 
 
+#: The [plant] keys that are parameters of the robot FMU; with ``fmu``, each one given must be
+#: a parameter of that FMU.
+PLANT_FMU_PARAMETERS: tuple[str, ...] = ("m", "I", "b", "l", "tau_max", "integration_step")
+
+
+def _read_plant_fmu(tab: Table) -> tuple[Path | None, dict[str, float]]:
+    """``[plant] fmu``: the user's robot FMU, checked against :data:`PLANT_INTERFACE`, and the
+    values of its own parameters, ``[plant.parameters]``."""
+    if not tab.has("fmu"):
+        return None, {}
+    path = (tab.path.parent / tab.string("fmu")).resolve()
+    variables = fmu_variables(tab, "fmu", path)
+    missing = missing_plant_variables(variables)
+    if missing:
+        lacking = f"{path.name}, which lacks {', '.join(missing)}"
+        raise tab.error("fmu", "a robot FMU with WMRPlant's inputs, outputs and x0 … omega0", lacking)
+    for key in PLANT_FMU_PARAMETERS:
+        if tab.has(key) and variables.get(key) not in ("parameter", "tunable"):
+            expected = f"a key the robot FMU has as a parameter ({path.name} has no {key!r}; leave it out)"
+            raise tab.error(key, expected, describe(tab.data[key]))
+    own = tab.subtable("parameters")
+    values = {}
+    for key in list(own.data):
+        if variables.get(key) not in ("parameter", "tunable") or key in PLANT_FMU_PARAMETERS:
+            expected = f"a parameter of {path.name} other than those [plant] sets"
+            raise own.error(key, expected, describe(key))
+        values[key] = own.number(key)
+    own.finish()
+    return path, values
+
+
 def _read_plant(tab: Table, base_step: float) -> PlantSpec:
+    fmu, fmu_parameters = _read_plant_fmu(tab)
     robot = tab.build(RobotParameters, **tab.positives(("m", "I", "b", "l", "tau_max"), RobotParameters()))
     h = tab.number("integration_step", min(DEFAULT_INTEGRATION_STEP, base_step), positive=True)
     if h > base_step:
@@ -192,7 +228,7 @@ def _read_plant(tab: Table, base_step: float) -> PlantSpec:
     value = init.numbers("value", 5, (0.0,) * 5)
     init.finish()
     tab.finish()
-    return PlantSpec(robot, h, InitialState(mode, value))  # type: ignore[arg-type]
+    return PlantSpec(robot, h, InitialState(mode, value), fmu, fmu_parameters)  # type: ignore[arg-type]
 
 
 def _read_reference(tab: Table) -> ReferenceSpec:
@@ -341,7 +377,7 @@ def load_scenario(path: str | Path) -> Scenario:
     plant = _read_plant(root.subtable("plant"), step)
     reference = _read_reference(root.subtable("reference"))
     controller = _read_controller(root.subtable("controller", required=True), step, plant.robot)
-    wiring = Wiring(root, step, stop_time, controller.kind)
+    wiring = Wiring(root, step, stop_time, controller.kind, plant.fmu)
     disturbances = tuple(
         _read_disturbance(item, stop_time, step, wiring) for item in root.tables("disturbance")
     )

@@ -38,7 +38,7 @@ from cosim.ecos import SSC_NS, SSD_NS, add_parameter_set, fmu_variable_types
 from cosim.engine import initial_state, make_reference
 from cosim.fmu_signal import SignalSource
 from cosim.scenario import Scenario
-from cosim.system import FMU_NAMES, controller_parameters, fmus_needed, plant_parameters
+from cosim.system import FMU_NAMES, controller_parameters, fmus_needed, plant_fmu, plant_parameters
 from cosim.wiring import Link, builtin_variables, fmu_variables_of
 
 #: The name of the parameter set holding the scenario's values.
@@ -107,6 +107,7 @@ def fmu_sources(scenario: Scenario, fmu_dir: Path) -> dict[str, Path]:
     kinds = {"plant": FMU_NAMES["plant"], "controller": FMU_NAMES[scenario.controller.kind]}
     kinds.update({source_component(*key): SOURCE_FMU for key in manipulated_inputs(scenario)})
     sources = {name: fmu_dir / f"{model}.fmu" for name, model in kinds.items()}
+    sources["plant"] = plant_fmu(scenario, fmu_dir)  # the user's robot, if the scenario has one
     for name, path in sources.items():
         if not path.is_file():
             raise FileNotFoundError(f"{name}: no FMU at {path} (build it with cosim.fmu_build.build)")

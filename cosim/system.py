@@ -34,6 +34,11 @@ def fmus_needed(scenarios: Sequence[Scenario]) -> list[str]:
     return ["WMRPlant", *sorted({FMU_NAMES[s.controller.kind] for s in scenarios})]
 
 
+def plant_fmu(scenario: Scenario, fmu_dir: Path) -> Path:
+    """The robot's FMU file: the scenario's ``[plant] fmu``, else WMRPlant.fmu in ``fmu_dir``."""
+    return scenario.plant.fmu or fmu_dir / f"{FMU_NAMES['plant']}.fmu"
+
+
 def plant_parameters(scenario: Scenario, xi0: Sequence[float]) -> dict[str, float]:
     """WMRPlant's parameters for the scenario's robot and initial state ξ(0)."""
     r = scenario.plant.robot
@@ -95,10 +100,14 @@ def build_execution(scenario: Scenario, fmu_dir: Path) -> tuple[Execution, Calla
             f"the FMUs implement the eight-shaped reference only, not {scenario.reference.kind!r}"
         )
     reference = make_reference(scenario.reference, scenario.controller.model)
-    plant = Slave(fmu_dir / f"{FMU_NAMES['plant']}.fmu", "plant")
+    plant = Slave(plant_fmu(scenario, fmu_dir), "plant")
     controller = Slave(fmu_dir / f"{FMU_NAMES[scenario.controller.kind]}.fmu", "controller")
+    robot = plant_parameters(scenario, initial_state(scenario, reference))
+    if scenario.plant.fmu is not None:  # the user's robot: the parameters it has (the scenario's
+        robot = {k: v for k, v in robot.items() if k in plant.names("parameter")}  # are checked on load)
+        robot.update(scenario.plant.fmu_parameters)
     members = {
-        "plant": Member(plant, 1, plant_parameters(scenario, initial_state(scenario, reference))),
+        "plant": Member(plant, 1, robot),
         "controller": Member(
             controller, round(scenario.controller.step / scenario.step), controller_parameters(scenario)
         ),

@@ -89,6 +89,24 @@ def fmu_variables(tab: Table, key: str, path: Path) -> dict[str, str]:
         raise tab.error(key, "an FMI 2.0 co-simulation FMU", f"{str(path)!r} ({exc})") from None
 
 
+#: What a robot FMU given as ``[plant] fmu`` must have: WMRPlant's inputs, outputs and ξ(0).
+PLANT_INTERFACE: dict[str, tuple[str, ...]] = {
+    "input": ("tau1", "tau2", "w1", "w2"),
+    "output": (*STATE_NAMES, "tau1_applied", "tau2_applied"),
+    "parameter": tuple(f"{name}0" for name in STATE_NAMES),
+}
+
+
+def missing_plant_variables(variables: dict[str, str]) -> list[str]:
+    """The variables of :data:`PLANT_INTERFACE` that ``variables`` ({name: causality}) lacks,
+    as "name (causality)"; a tunable parameter counts as a parameter."""
+    missing = []
+    for causality, names in PLANT_INTERFACE.items():
+        accepted = ("parameter", "tunable") if causality == "parameter" else (causality,)
+        missing += [f"{n} ({causality})" for n in names if variables.get(n) not in accepted]
+    return missing
+
+
 def default_links() -> list[Link]:
     """The paper's loop between the built-in instances."""
     links = [Link("plant", s, "controller", s) for s in STATE_NAMES]
@@ -98,8 +116,17 @@ def default_links() -> list[Link]:
 class Wiring:
     """Reads ``[[fmu]]``, ``[[connection]]`` and ``[[event]]`` and checks names against variables."""
 
-    def __init__(self, root: Table, base_step: float, stop_time: float, controller_kind: str) -> None:
+    def __init__(
+        self,
+        root: Table,
+        base_step: float,
+        stop_time: float,
+        controller_kind: str,
+        plant_fmu: Path | None = None,
+    ) -> None:
         self.variables = builtin_variables(controller_kind)
+        if plant_fmu is not None:  # the user's robot FMU instead of WMRPlant (checked by the caller)
+            self.variables["plant"] = fmu_variables_of(plant_fmu)
         self.fmus: list[FMUSpec] = []
         for tab in root.tables("fmu"):
             self.fmus.append(self._read_fmu(tab, base_step))
