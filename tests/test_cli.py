@@ -188,9 +188,14 @@ def test_export_ssp_writes_an_archive_or_refuses_in_one_line(tmp_path: Path, cap
     names = set(zipfile.ZipFile(tmp_path / "loop.ssp").namelist())
     assert names == {"SystemStructure.ssd", "resources/WMRPlant.fmu", "resources/MHHinfController.fmu"}
     disturbed = tmp_path / "short.toml"
-    disturbed.write_text(SHORT)
+    disturbed.write_text(SHORT)  # its step on w1 travels as a SignalSource component
+    assert main(["export-ssp", str(disturbed), "-o", str(tmp_path / "d.ssp"), "--fmu-dir", str(fmus)]) == 0
+    names = set(zipfile.ZipFile(tmp_path / "d.ssp").namelist())
+    assert "resources/SignalSource.fmu" in names
+    faulty = tmp_path / "faulty.toml"  # an event on a connected input: no place in an SSP
+    faulty.write_text(SHORT + '[[event]]\ntime = 1.0\ntarget = "plant.tau1"\naction = "scale"\nvalue = 0.5\n')
     capsys.readouterr()
-    assert main(["export-ssp", str(disturbed), "-o", str(tmp_path / "d.ssp"), "--fmu-dir", str(fmus)]) == 2
+    assert main(["export-ssp", str(faulty), "-o", str(tmp_path / "f.ssp"), "--fmu-dir", str(fmus)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "short.toml" in err[0] and "disturbances" in err[0]
-    assert not (tmp_path / "d.ssp").exists()
+    assert len(err) == 1 and "faulty.toml" in err[0] and "plant.tau1, which a connection feeds" in err[0]
+    assert not (tmp_path / "f.ssp").exists()
