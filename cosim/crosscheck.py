@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import shutil
 import tempfile
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -201,9 +201,3 @@ def export_crosscheck(
             log(f"{model.name}: wrote {folder}")
     return folders
 
-
-def check_folders(folders: Mapping[str, Path]) -> list[str]:
-    """fmpy's cross-check problems of exported model folders (none: an empty list)."""
-    from fmpy.cross_check.validate_vendor_repo import validate_test_fmu
-
-    return [p for folder in folders.values() for p in validate_test_fmu(str(folder))]
