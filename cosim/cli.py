@@ -128,12 +128,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def cmd_export_ssp(args: argparse.Namespace) -> int:
     from cosim.fmu_build import BuildError, build
-    from cosim.ssp import export_ssp
-    from cosim.system import fmus_needed
+    from cosim.ssp import export_fmus, export_ssp
 
     scenario = load_scenario(args.scenario)
     try:
-        build(fmus_needed([scenario]), args.fmu_dir, log=lambda _msg: None)
+        build(export_fmus(scenario), args.fmu_dir, log=lambda _msg: None)
     except BuildError as exc:
         raise RunError(f"building the FMUs failed: {exc}") from exc
     try:
@@ -153,6 +152,17 @@ def cmd_reference(args: argparse.Namespace) -> int:
     print(f"wrote {write_reference_figure(scenario, out)}")
     assert scenario.reference.report is not None
     return EXIT_OK if scenario.reference.report.feasible else EXIT_FAILED
+
+
+def cmd_export_crosscheck(args: argparse.Namespace) -> int:
+    from cosim.crosscheck import CrossCheckError, export_crosscheck
+
+    scenario = load_scenario(args.scenario)
+    try:
+        export_crosscheck(scenario, args.out)
+    except CrossCheckError as exc:
+        raise RunError(str(exc)) from exc
+    return EXIT_OK
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -211,6 +221,18 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", type=Path, default=Path("results"), help="folder for <name>_reference.png (default results/)"
     )
     ref.set_defaults(func=cmd_reference)
+
+    from cosim.crosscheck import DEFAULT_SCENARIO
+
+    xc = sub.add_parser(
+        "export-crosscheck", help="lay out the controller and robot FMUs by the FMI cross-check rules"
+    )
+    xc.add_argument("--out", type=Path, required=True, help="the folder that gets fmus/2.0/cs/...")
+    xc.add_argument(
+        "--scenario", type=Path, default=DEFAULT_SCENARIO,
+        help="the run to take the CSVs from (default: the paper's)",
+    )
+    xc.set_defaults(func=cmd_export_crosscheck, quiet=True)
     return parser
 
 
