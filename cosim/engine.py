@@ -26,8 +26,6 @@ from cosim.scenario import ControllerSpec, ReferenceSpec, Scenario
 from cosim.wiring import default_links
 from fmu_controller.base import Controller, ControllerOutput
 from fmu_controller.config import DFLConfig, MHHinfConfig
-from fmu_controller.dfl import DFLController
-from fmu_controller.mh_hinf import MovingHorizonHinf
 from fmu_controller.reference import EightReference, FlatReference
 from plant_models.parameters import RobotParameters
 from plant_models.robot import STATE_NAMES, Robot
@@ -47,10 +45,18 @@ def make_reference(spec: ReferenceSpec, model: RobotParameters) -> FlatReference
 
 
 def make_controller(spec: ControllerSpec, reference: FlatReference) -> Controller:
-    """The controller object of a scenario (the same one its FMU wraps)."""
+    """The controller object of a scenario (the same one its FMU wraps).
+
+    Its module is imported here, not with this one: the FMU engine, which uses this module's
+    other functions, never loads the controllers' numerics into the master's process.
+    """
     if isinstance(spec.config, MHHinfConfig):
+        from fmu_controller.mh_hinf import MovingHorizonHinf
+
         return MovingHorizonHinf(spec.config, reference, spec.model)
     if isinstance(spec.config, DFLConfig):
+        from fmu_controller.dfl import DFLController
+
         return DFLController(spec.config, reference, spec.model)
     raise TypeError(f"unknown controller configuration {type(spec.config).__name__}")
 

@@ -3,15 +3,22 @@
 :class:`Slave` mirrors the standard's calls (instantiate, setupExperiment, enter/exit
 initialisation, set/get, doStep, terminate, freeInstance) by variable name, batched per
 call, and keeps what the FMU logged, so that the master can report it.
+
+A master that reads or writes the same variables at every step asks once for a
+:meth:`Slave.reader` or :meth:`Slave.writer`: the value references and the C arrays are
+made then, and each call is one fmi2GetReal / fmi2SetReal (plus one fmi2GetInteger /
+fmi2SetInteger if Integer variables are among them) on the FMU's library, without the
+per-call argument conversion and logging of fmpy's wrappers.
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import hashlib
 import shutil
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -102,6 +109,8 @@ class Slave:
         )
         self._live = False
         self._vr_cache: dict[tuple[str, ...], list[int]] = {}
+        self._readers: dict[tuple[str, ...], Callable[[], list[float]]] = {}
+        self._writers: dict[tuple[str, ...], Callable[[Sequence[float]], None]] = {}
 
     def _on_log(self, env, instance, status, category, message) -> None:
         self.log.append(LogEntry(int(status), (category or b"").decode(), (message or b"").decode()))
@@ -133,6 +142,7 @@ class Slave:
         except Exception as exc:  # fmpy raises a plain Exception when fmi2Instantiate returns NULL
             raise FMIError(self.name, "fmi2Instantiate", 3, self.log) from exc
         self._live = True
+        self._do_step = self._fmu.dll.fmi2DoStep  # argument and result types set by fmpy
 
     def setup_experiment(self, start_time: float, stop_time: float | None = None) -> None:
         self._call("fmi2SetupExperiment", self._fmu.setupExperiment, None, start_time, stop_time)
@@ -143,38 +153,106 @@ class Slave:
     def exit_initialization_mode(self) -> None:
         self._call("fmi2ExitInitializationMode", self._fmu.exitInitializationMode)
 
+    def _calls(self, names: tuple[str, ...], real: str, integer: str) -> list[tuple]:
+        """Per variable type among ``names``: (positions in names, call name, C function,
+        value references as a C array, C type of the values, Python type of the values)."""
+        self._vrs(names)  # a name the FMU lacks: KeyError naming it
+        calls = []
+        for call, is_real, ctype, pytype in (
+            (real, True, ctypes.c_double, float), (integer, False, ctypes.c_int, int)
+        ):
+            positions = [i for i, n in enumerate(names) if (self.variables[n].type == "Real") == is_real]
+            if positions:
+                vrs = [self.variables[names[i]].valueReference for i in positions]
+                fn = getattr(self._fmu.dll, call)  # argument and result types set by fmpy
+                calls.append((positions, call, fn, (ctypes.c_uint * len(vrs))(*vrs), ctype, pytype))
+        return calls
+
+    def _component(self) -> object:
+        """The instance's fmi2Component, refused before fmi2Instantiate and after fmi2FreeInstance."""
+        component = self._fmu.component
+        if component is None or not self._live:
+            raise RuntimeError(f"{self.name}: an FMI call on an instance that is not instantiated")
+        return component
+
+    def reader(self, names: Sequence[str]) -> Callable[[], list[float]]:
+        """A function returning the values of ``names`` (in that order, as floats) at each call.
+
+        One fmi2GetReal for the Real variables, one fmi2GetInteger for the Integer ones.
+
+        Raises:
+            KeyError: a name the FMU lacks (when the reader is made).
+            FMIError: from the returned function, when the FMU returns Error or Fatal.
+        """
+        key = tuple(names)
+        made = self._readers.get(key)
+        if made is not None:
+            return made
+        calls = [
+            (positions, call, fn, vrs, len(positions), (ctype * len(positions))(), pytype)
+            for positions, call, fn, vrs, ctype, pytype in self._calls(key, "fmi2GetReal", "fmi2GetInteger")
+        ]
+        single = len(calls) == 1 and calls[0][-1] is float
+
+        def read() -> list[float]:
+            component = self._component()
+            values = [0.0] * len(key)
+            for positions, call, fn, vrs, n, buffer, _ in calls:
+                status = fn(component, vrs, n, buffer)
+                if status > 1:
+                    raise FMIError(self.name, call, status, self.log)
+                if single:
+                    return buffer[:]
+                for i, v in zip(positions, buffer, strict=True):
+                    values[i] = float(v)
+            return values
+
+        self._readers[key] = read
+        return read
+
+    def writer(self, names: Sequence[str]) -> Callable[[Sequence[float]], None]:
+        """A function setting ``names`` to the values it is given (in that order) at each call.
+
+        One fmi2SetReal for the Real variables, one fmi2SetInteger for the Integer ones
+        (their values converted with ``int``, as before).
+
+        Raises:
+            KeyError: a name the FMU lacks (when the writer is made).
+            FMIError: from the returned function, when the FMU returns Error or Fatal.
+        """
+        key = tuple(names)
+        made = self._writers.get(key)
+        if made is not None:
+            return made
+        calls = [
+            (positions, call, fn, vrs, len(positions), ctype * len(positions), pytype)
+            for positions, call, fn, vrs, ctype, pytype in self._calls(key, "fmi2SetReal", "fmi2SetInteger")
+        ]
+
+        def write(values: Sequence[float]) -> None:
+            if len(values) != len(key):
+                raise ValueError(f"{self.name}: {len(values)} values for {len(key)} variables")
+            component = self._component()
+            for positions, call, fn, vrs, n, array_type, pytype in calls:
+                status = fn(component, vrs, n, array_type(*[pytype(values[i]) for i in positions]))
+                if status > 1:
+                    raise FMIError(self.name, call, status, self.log)
+
+        self._writers[key] = write
+        return write
+
     def set(self, names: Sequence[str], values: Sequence[float]) -> None:
         """fmi2SetReal / fmi2SetInteger on the named variables (grouped by type)."""
-        reals = [(n, v) for n, v in zip(names, values, strict=True) if self.variables[n].type == "Real"]
-        ints = [(n, v) for n, v in zip(names, values, strict=True) if self.variables[n].type != "Real"]
-        if reals:
-            ns, vs = zip(*reals, strict=True)
-            self._call("fmi2SetReal", self._fmu.setReal, self._vrs(ns), [float(v) for v in vs])
-        if ints:
-            ns, vs = zip(*ints, strict=True)
-            self._call("fmi2SetInteger", self._fmu.setInteger, self._vrs(ns), [int(v) for v in vs])
+        self.writer(names)(values)
 
     def get(self, names: Sequence[str]) -> list[float]:
         """fmi2GetReal (and fmi2GetInteger for Integer variables), as floats in ``names`` order."""
-        key = tuple(names)
-        reals = tuple(n for n in key if self.variables[n].type == "Real")
-        ints = tuple(n for n in key if self.variables[n].type != "Real")
-        values: dict[str, float] = {}
-        if reals:
-            got = self._call("fmi2GetReal", self._fmu.getReal, self._vrs(reals))
-            values.update(zip(reals, got, strict=True))
-        if ints:
-            got = self._call("fmi2GetInteger", self._fmu.getInteger, self._vrs(ints))
-            values.update(zip(ints, map(float, got), strict=True))
-        return [values[n] for n in key]
+        return self.reader(names)()
 
     def do_step(self, t: float, h: float) -> int:
         """fmi2DoStep from t by h [s]; returns the status (0 OK, 1 Warning, 2 Discard, …)."""
-        try:
-            self._fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
-        except FMICallException as exc:
-            return int(exc.status)
-        return 0
+        status = self._do_step(self._component(), t, h, 1)  # noSetFMUStatePriorToCurrentPoint: fmi2True
+        return int(status)
 
     def free(self) -> None:
         """fmi2Terminate (if possible) and fmi2FreeInstance; safe to call twice."""

@@ -62,7 +62,7 @@ class InputManipulator:
 
     def __call__(self, t: float, value: float | None) -> float:
         """The value the input gets at t, given what its connection delivers (None: nothing)."""
-        u = (0.0 if value is None else value) + math.fsum(s.value(t) for s in self.signals)
+        u = (0.0 if value is None else value) + math.fsum([s.value(t) for s in self.signals])
         for i, event in enumerate(self.events):
             if not event.active(t) or self._cancelled(i, t):
                 continue

@@ -104,6 +104,41 @@ def dependency_levels(
     return levels
 
 
+@dataclass
+class _Read:
+    """One batched read of a slave's outputs in a plan (see :class:`Execution`).
+
+    ``flush_if``: its inputs that the outputs read depend on; a pending write of any of them
+    is set first. ``feeds``: the connections its values go on to, as (output, target, input,
+    manipulator or None), those into slaves that are due only.
+    """
+
+    name: str
+    outputs: list[str]
+    flush_if: frozenset[str]
+    feeds: list[tuple[str, str, str, Manipulator | None]]
+
+
+@dataclass
+class _Level:
+    """One dependency level in a plan: the reads of due slaves, and the connections from slaves
+    that are not due into due ones, which deliver the value last read (output, target,
+    input, manipulator or None)."""
+
+    reads: list[_Read]
+    held: list[tuple[tuple[str, str], str, str, Manipulator | None]]
+
+
+@dataclass
+class _Plan:
+    """What one communication point does, for one set of due slaves, made once."""
+
+    due: list[str]
+    unconnected: list[tuple[tuple[str, str], bool]]  # (instance, variable), is a parameter
+    levels: list[_Level]
+    final: list[_Read]
+
+
 class Execution:
     """Slaves, connections and manipulators, stepped from t = 0 by a fixed base step.
 
@@ -114,6 +149,14 @@ class Execution:
         manipulators: (instance, input) → function of (t, connected value or None).
         recorded: (instance, variable) pairs the observers receive, in this order, after "time".
         probes: outputs read like recorded ones, into :attr:`values`, but not given to observers.
+
+    What a communication point does depends only on which slaves are due; for each such set
+    a plan is made once (:class:`_Plan`): the batched reads in dependency order, and the
+    recorded outputs still to read at the end, without those read for a connection whose
+    value cannot change afterwards (no input it depends on is written later at that point).
+    Writes into inputs wait until the slave's outputs that depend on them are read, or
+    until its step, so that a slave gets one fmi2SetReal where the levels would make
+    several; parameters (events on tunable ones) are set at once.
     """
 
     def __init__(
@@ -130,10 +173,12 @@ class Execution:
         self.levels = dependency_levels(self.members, connections)
         self.manipulators = dict(manipulators)
         self.recorded = list(recorded)
-        self.values: dict[tuple[str, str], float] = {}  # the last value read or written
         for name, var in [*self.manipulators, *self.recorded]:
             if var not in self.members[name].slave.variables:
                 raise ValueError(f"{name} has no variable {var!r} ({self.members[name].slave.path.name})")
+        nan = float("nan")
+        #: The last value read or written of every recorded variable (NaN before any).
+        self.values: dict[tuple[str, str], float] = dict.fromkeys(self.recorded, nan)
         fed = {(c.target, c.input) for level in self.levels for c in level}
         self._unconnected = [k for k in self.manipulators if k not in fed]
         # a manipulated parameter starts from its configured value (an input: from nothing)
@@ -151,6 +196,9 @@ class Execution:
             ]
             for name, m in self.members.items()
         }
+        self._depends = {name: self._output_dependencies(m.slave) for name, m in self.members.items()}
+        self._plans: dict[tuple[bool, ...], _Plan] = {}
+        self._pending: dict[str, dict[str, float]] = {name: {} for name in self.members}
 
     def _parameter_value(self, name: str, var: str) -> float:
         member = self.members[name]
@@ -158,6 +206,68 @@ class Execution:
             return float(member.parameters[var])
         start = member.slave.variables[var].start
         return float(start) if start is not None else 0.0
+
+    @staticmethod
+    def _output_dependencies(slave: Slave) -> dict[str, frozenset[str]]:
+        """{output: the inputs it depends on at the same instant} (none declared: all inputs)."""
+        inputs = frozenset(slave.names("input"))
+        out = {}
+        for o in slave.description.outputs:
+            deps = o.dependencies
+            out[o.variable.name] = inputs if deps is None else frozenset(d.name for d in deps) & inputs
+        for name in slave.names("output"):
+            out.setdefault(name, inputs)
+        return out
+
+    # -- plans -------------------------------------------------------------------------
+    def _plan(self, n: int) -> _Plan:
+        key = tuple(n % m.every == 0 for m in self.members.values())
+        plan = self._plans.get(key)
+        if plan is None:
+            due = {name for name, is_due in zip(self.members, key, strict=True) if is_due}
+            plan = self._plans[key] = self._make_plan(due)
+        return plan
+
+    def _make_plan(self, due: set[str]) -> _Plan:
+        variables = {name: m.slave.variables for name, m in self.members.items()}
+        unconnected = [
+            (k, variables[k[0]][k[1]].causality != "input") for k in self._unconnected if k[0] in due
+        ]
+        levels: list[_Level] = []
+        read_final: set[tuple[str, str]] = set()  # read for a connection and not written into later
+        for i, level in enumerate(self.levels):
+            written_later = {(c.target, c.input) for later in self.levels[i + 1 :] for c in later}
+            reads: list[_Read] = []
+            by_source: dict[str, list[Connection]] = {}
+            for c in level:
+                by_source.setdefault(c.source, []).append(c)
+            for source, conns in by_source.items():
+                if source not in due:
+                    continue
+                outputs = list(dict.fromkeys(c.output for c in conns))
+                deps = self._depends[source]
+                feeds = [
+                    (c.output, c.target, c.input, self.manipulators.get((c.target, c.input)))
+                    for c in conns
+                    if c.target in due  # manipulators act at the target's communication points only
+                ]
+                reads.append(_Read(source, outputs, frozenset().union(*(deps[o] for o in outputs)), feeds))
+                read_final |= {
+                    (source, o) for o in outputs if not {(source, d) for d in deps[o]} & written_later
+                }
+            held = [
+                ((c.source, c.output), c.target, c.input, self.manipulators.get((c.target, c.input)))
+                for c in level
+                if c.source not in due and c.target in due
+            ]
+            levels.append(_Level(reads, held))
+        final = []
+        for name in self.members:
+            outputs = [v for v in self._outputs_read[name] if (name, v) not in read_final]
+            if name in due and outputs:
+                deps = self._depends[name]
+                final.append(_Read(name, outputs, frozenset().union(*(deps[o] for o in outputs)), []))
+        return _Plan([name for name in self.members if name in due], unconnected, levels, final)
 
     # -- life cycle ------------------------------------------------------------------
     def initialize(self) -> None:
@@ -186,74 +296,90 @@ class Execution:
             raise MasterError(name, t, "; ".join(errors[-3:]))
 
     # -- one communication point ----------------------------------------------------------
-    def _write(self, due: set[str], t: float, writes: dict[str, dict[str, float]]) -> None:
-        for target, values in writes.items():
-            if target in due and values:
-                start = time.perf_counter()
-                self.members[target].slave.set(list(values), list(values.values()))
-                self.members[target].time_in_calls += time.perf_counter() - start
-                for var, value in values.items():
-                    self.values[(target, var)] = value
+    def _flush(self, name: str) -> None:
+        """Set the inputs of ``name`` written since its last set, in one call."""
+        pending = self._pending[name]
+        if pending:
+            member = self.members[name]
+            start = time.perf_counter()
+            member.slave.writer(tuple(pending))(list(pending.values()))
+            member.time_in_calls += time.perf_counter() - start
+            pending.clear()
+
+    def _read(self, read: _Read) -> list[float]:
+        if not read.flush_if.isdisjoint(self._pending[read.name]):
+            self._flush(read.name)
+        member = self.members[read.name]
+        start = time.perf_counter()
+        got = member.slave.reader(read.outputs)()
+        member.time_in_calls += time.perf_counter() - start
+        return got
 
     def exchange(self, n: int) -> float:
-        """Connections and manipulators at the base step n; returns t_n."""
+        """Connections and manipulators at the base step n; returns t_n.
+
+        Inputs written here may still be pending; :meth:`step` sets them before stepping.
+        """
         t = n * self.base_step
-        due = {name for name, m in self.members.items() if n % m.every == 0}
-        writes: dict[str, dict[str, float]] = {}
-        for key in self._unconnected:
-            if key[0] not in due:
-                continue
+        plan = self._plan(n)
+        values = self._pending
+        parameters: dict[str, dict[str, float]] = {}
+        for key, is_parameter in plan.unconnected:
             value = self.manipulators[key](t, self._base[key])
-            if self._base[key] is None or self.values.get(key) != value:  # a parameter: when it changes
-                writes.setdefault(key[0], {})[key[1]] = value
-        self._write(due, t, writes)
-        for level in self.levels:
-            by_source: dict[str, list[Connection]] = {}
-            for c in level:
-                by_source.setdefault(c.source, []).append(c)
-            writes = {}
-            for source, conns in by_source.items():
-                if source in due:
-                    start = time.perf_counter()
-                    got = self.members[source].slave.get([c.output for c in conns])
-                    self.members[source].time_in_calls += time.perf_counter() - start
-                    for c, value in zip(conns, got, strict=True):
-                        self.values[(source, c.output)] = value
-                for c in conns:
-                    if c.target not in due:
-                        continue  # manipulators act at the target's communication points only
-                    value = self.values[(c.source, c.output)]
-                    manipulate = self.manipulators.get((c.target, c.input))
-                    writes.setdefault(c.target, {})[c.input] = manipulate(t, value) if manipulate else value
-            self._write(due, t, writes)
-        for name in due:
-            names = self._outputs_read[name]
-            if names:
-                start = time.perf_counter()
-                got = self.members[name].slave.get(names)
-                self.members[name].time_in_calls += time.perf_counter() - start
-                self.values.update(((name, v), x) for v, x in zip(names, got, strict=True))
+            if not is_parameter:
+                values[key[0]][key[1]] = value
+            elif self.values.get(key) != value:  # a parameter: set when it changes
+                parameters.setdefault(key[0], {})[key[1]] = value
+            self.values[key] = value
+        for target, written in parameters.items():
+            member = self.members[target]
+            start = time.perf_counter()
+            member.slave.set(list(written), list(written.values()))
+            member.time_in_calls += time.perf_counter() - start
+        for level in plan.levels:
+            for source_output, target, input_, manipulate in level.held:
+                value = self.values[source_output]
+                if manipulate is not None:
+                    value = manipulate(t, value)
+                values[target][input_] = value
+                self.values[(target, input_)] = value
+            for read in level.reads:
+                got = dict(zip(read.outputs, self._read(read), strict=True))
+                source = read.name
+                for output, value in got.items():
+                    self.values[(source, output)] = value
+                for output, target, input_, manipulate in read.feeds:
+                    value = got[output]
+                    if manipulate is not None:
+                        value = manipulate(t, value)
+                    values[target][input_] = value
+                    self.values[(target, input_)] = value
+        for read in plan.final:
+            name = read.name
+            self.values.update(zip(((name, v) for v in read.outputs), self._read(read), strict=True))
         return t
 
     def step(self, n: int, t: float) -> None:
-        """fmi2DoStep for every slave whose communication point t_n is."""
-        for name, m in self.members.items():
-            if n % m.every == 0:
-                start = time.perf_counter()
-                status = m.slave.do_step(t, m.every * self.base_step)
-                m.time_in_calls += time.perf_counter() - start
-                if status >= 2:
-                    log = [e.message for e in m.slave.log if e.status >= 2]
-                    raise MasterError(
-                        name,
-                        t,
-                        f"fmi2DoStep returned {('Discard', 'Error', 'Fatal')[min(status, 4) - 2]}: "
-                        + ("; ".join(log[-3:]) or "no message logged"),
-                    )
+        """Set what is pending, then fmi2DoStep for every slave whose communication point t_n is."""
+        for name in self._plan(n).due:
+            self._flush(name)
+            m = self.members[name]
+            start = time.perf_counter()
+            status = m.slave.do_step(t, m.every * self.base_step)
+            m.time_in_calls += time.perf_counter() - start
+            if status >= 2:
+                log = [e.message for e in m.slave.log if e.status >= 2]
+                raise MasterError(
+                    name,
+                    t,
+                    f"fmi2DoStep returned {('Discard', 'Error', 'Fatal')[min(status, 4) - 2]}: "
+                    + ("; ".join(log[-3:]) or "no message logged"),
+                )
 
     def row(self, t: float) -> list[float]:
         """The recorded values at t, after "time"."""
-        return [t, *(self.values.get(key, float("nan")) for key in self.recorded)]
+        values = self.values
+        return [t, *[values[key] for key in self.recorded]]
 
     def run(
         self,
@@ -282,7 +408,10 @@ class Execution:
                 for observer in observers:
                     observer(row)
                 if n < n_steps:
-                    self.step(n, t)
+                    try:
+                        self.step(n, t)
+                    except FMIError as exc:
+                        raise MasterError(exc.instance, t, str(exc)) from None
                 if progress is not None and n % report_every == 0:
                     progress(n / n_steps)
         finally:

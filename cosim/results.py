@@ -166,7 +166,7 @@ class ResultsWriter:
         if flush_every < 1:
             raise ValueError("flush_every must be at least 1")
         self._flush_every = int(flush_every)
-        self._integer = tuple(c in INTEGER_COLUMNS for c in self.columns)
+        self._integer_positions = tuple(i for i, c in enumerate(self.columns) if c in INTEGER_COLUMNS)
         self.target.parent.mkdir(parents=True, exist_ok=True)
         self.staging = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.partial-", dir=self.target.parent))
         self._file = open(self.staging / RESULTS_CSV, "w", encoding="utf-8", newline="")  # noqa: SIM115
@@ -180,15 +180,12 @@ class ResultsWriter:
             raise RuntimeError("the results have already been committed or aborted")
         if len(values) != len(self.columns):
             raise ValueError(f"row has {len(values)} values, expected {len(self.columns)}")
-        fields = []
-        for name, is_int, value in zip(self.columns, self._integer, values, strict=True):
-            if is_int:
-                f = float(value)
-                if not f.is_integer():
-                    raise ValueError(f"column {name!r} takes integers, got {value!r}")
-                fields.append(str(int(f)))
-            else:
-                fields.append(repr(float(value)))
+        fields = list(map(repr, map(float, values)))
+        for i in self._integer_positions:
+            f = float(values[i])
+            if not f.is_integer():
+                raise ValueError(f"column {self.columns[i]!r} takes integers, got {values[i]!r}")
+            fields[i] = str(int(f))
         self._file.write(",".join(fields) + "\n")
         self.rows += 1
         if self.rows % self._flush_every == 0:

@@ -86,7 +86,9 @@ class WindowedSignal(ABC):
         return out.reshape(t_arr.shape)
 
     def value(self, t: float) -> float:
-        """The signal at time ``t`` [s]."""
+        """The signal at time ``t`` [s] (0 outside the window, without evaluating it)."""
+        if not (self.start <= t <= self.stop):
+            return 0.0
         return float(self.values(np.array([t]))[0])
 
 

@@ -51,12 +51,21 @@ class EventSpec:
 
 
 def builtin_variables(controller_kind: str) -> dict[str, dict[str, str]]:
-    """{instance: {variable: causality}} of the built-in plant and controller FMU classes."""
-    from fmu_controller.fmu_dfl import DFLController
-    from fmu_controller.fmu_mhhinf import MHHinfController
+    """{instance: {variable: causality}} of the built-in plant and controller FMU classes.
+
+    Only the controller kind's own FMU class is imported (the MH-H∞ one brings its solver).
+    """
     from plant_models.fmu_plant import WMRPlant
 
-    controller = MHHinfController if controller_kind == "mh_hinf" else DFLController
+    controller: type
+    if controller_kind == "mh_hinf":
+        from fmu_controller.fmu_mhhinf import MHHinfController
+
+        controller = MHHinfController
+    else:
+        from fmu_controller.fmu_dfl import DFLController
+
+        controller = DFLController
     out = {}
     for name, cls in (("plant", WMRPlant), ("controller", controller)):
         probe = cls(instance_name="probe")

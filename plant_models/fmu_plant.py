@@ -64,6 +64,7 @@ class WMRPlant(GuardedSlave):
             depends_on=("tau2",),
         )
         self._robot: Robot | None = None
+        self._inputs: tuple[float, ...] | None = None  # the inputs last given to the robot
 
     def parameters_now(self) -> RobotParameters:
         v = self.values
@@ -79,13 +80,17 @@ class WMRPlant(GuardedSlave):
 
     def invalidate(self) -> None:
         self._robot = None
+        self._inputs = None
 
     def retune(self, name: str) -> None:
         self.robot.params = self.parameters_now()  # m, I or tau_max, from the next step on
 
     def refresh(self) -> None:
         v = self.values
-        self.robot.set_inputs(np.array((v["tau1"], v["tau2"])), np.array((v["w1"], v["w2"])))
+        inputs = (v["tau1"], v["tau2"], v["w1"], v["w2"])
+        if inputs != self._inputs:  # called at every fmi2GetReal: only new inputs are passed on
+            self.robot.set_inputs(np.array(inputs[:2]), np.array(inputs[2:]))
+            self._inputs = inputs
 
     def advance(self, t: float, h: float) -> str | None:
         self.robot.do_step(h)
