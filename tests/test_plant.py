@@ -41,6 +41,37 @@ def test_rk4_is_fourth_order() -> None:
     assert 12 < e1 / e2 < 20
 
 
+def rk4_on_arrays(xi, tau, w, p, duration, step) -> np.ndarray:
+    """Classical RK4 written on (5,) arrays with :func:`dynamics`, the textbook form."""
+    n = max(1, math.ceil(duration / step - 1e-9))
+    h = duration / n
+    x = np.array(xi, dtype=float)
+    for _ in range(n):
+        k1 = dynamics(x, tau, w, p)
+        k2 = dynamics(x + 0.5 * h * k1, tau, w, p)
+        k3 = dynamics(x + 0.5 * h * k2, tau, w, p)
+        k4 = dynamics(x + h * k3, tau, w, p)
+        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return x
+
+
+def test_rk4_on_floats_gives_the_doubles_of_rk4_on_arrays() -> None:
+    """rk4_advance and Robot.do_step (plain floats, for speed) against the array form, to the bit."""
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        p = RobotParameters(m=rng.uniform(10, 100), I=rng.uniform(0.5, 5), tau_max=rng.uniform(1, 5))
+        xi, tau, w = rng.normal(size=5) * 3, rng.normal(size=2) * 4, rng.normal(size=2) * 20
+        duration, step = rng.choice([0.01, 0.013, 0.2]), rng.choice([1e-3, 3e-3])
+        assert np.array_equal(rk4_advance(xi, tau, w, p, duration, step),
+                              rk4_on_arrays(xi, tau, w, p, duration, step))
+        robot = Robot(p, xi, integration_step=step)
+        robot.set_inputs(tau, w)
+        robot.do_step(duration)
+        want = rk4_on_arrays(xi, saturate(tau, p.tau_max), w, p, duration, step)
+        assert np.array_equal(robot.xi, want)
+        assert np.array_equal(robot.tau_applied, saturate(tau, p.tau_max))
+
+
 def test_robot_applies_saturated_torque_and_holds_inputs() -> None:
     robot = Robot(P, [0, 0, 0, 0, 0], integration_step=1e-3)
     robot.set_inputs(np.array([10.0, 10.0]), np.zeros(2))

@@ -91,6 +91,34 @@ def test_round_trip_property(values: list[float]) -> None:
     assert np.array_equal(_bits(back), _bits(np.array(values)))
 
 
+def test_rows_that_share_values_with_the_row_before_are_written_right(tmp_path: Path) -> None:
+    """A row keeps the text of values that are the very objects of the row before (held
+    outputs); new objects, values changed in place and integer columns are written anew."""
+    held = [0.1 + 0.2, -0.0, 5e-324]
+    scalar = np.array(2.5)  # an array changed in place between rows
+    status = 3.0
+    rows_in = []
+    with ResultsWriter(tmp_path / "run", columns=("time", "a", "b", "c", "d", "controller.status")) as w:
+        for k in range(6):
+            row = [k * 0.01, *held, scalar, status]
+            w.add_row(row)
+            rows_in.append([float(v) for v in row])
+            if k == 1:
+                held[0] = 0.0  # a new object where the row before had 0.30000000000000004
+            if k == 2:
+                held[1] = 0.0  # equal to -0.0, but another text
+            if k == 3:
+                scalar[()] = -7.25
+                status = 4.0
+        w.commit({})
+    cols = read_results(tmp_path / "run")
+    back = np.column_stack([cols[n] for n in cols])
+    assert np.array_equal(_bits(back), _bits(np.array(rows_in)))
+    text = (tmp_path / "run" / "results.csv").read_text().splitlines()
+    assert text[1].split(",")[2] == "-0.0" and text[4].split(",")[2] == "0.0"
+    assert [line.split(",")[5] for line in text[1:]] == ["3", "3", "3", "3", "4", "4"]
+
+
 def test_add_row_checks_length_and_integers(tmp_path: Path) -> None:
     with ResultsWriter(tmp_path / "run") as w:
         with pytest.raises(ValueError, match="expected 34"):

@@ -209,6 +209,28 @@ def test_lag_changes_the_trajectory(lag: dict) -> None:
     assert gap.max() > 0.01  # … and a different path (m)
 
 
+def test_a_slower_fmu_feeds_its_last_output_through_the_manipulators(
+    tmp_path: Path, test_fmus: dict[str, Path], fmu_dir: Path
+) -> None:
+    """MotorLag at 0.03 s between the controller (0.2 s) and the robot (0.01 s), a sine on plant.tau1:
+    at every robot step plant.tau1 is the lag's last output plus the sine at that step, and the lag
+    takes the controller's torque held since its last point, at its own points only."""
+    sine = WindowedSine(amplitude=0.5, period=0.3)
+    wiring = added_fmu("motor", test_fmus["MotorLag"], step=0.03, T=LAG_T) + LAG_WIRING
+    wiring += signal("plant.tau1", "sine", amplitude=0.5, period=0.3)
+    cols, metrics = run(write_scenario(tmp_path, "slow_lag", 1.0, wiring), "fmu", fmu_dir, tmp_path / "out")
+    assert metrics["complete"] is True
+    n = np.rint(cols["time"] / H).astype(int)
+    want = np.array([y + math.fsum([sine.value(float(t))]) for y, t in zip(cols["motor.y1"], cols["time"],
+                                                                            strict=True)])
+    assert np.array_equal(cols["plant.tau1"], want)
+    assert np.array_equal(cols["plant.tau2"], cols["motor.y2"])
+    motor_points = n - n % 3
+    assert np.array_equal(cols["motor.y1"], cols["motor.y1"][motor_points])  # held between its points
+    assert np.array_equal(cols["motor.u1"], cols["controller.tau1"][motor_points])
+    assert np.count_nonzero(np.diff(cols["motor.y1"])) >= 20  # the lag moves
+
+
 def test_python_engine_refuses_added_fmus(lag: dict, fmu_dir: Path, capsys: pytest.CaptureFixture) -> None:
     scenario = load_scenario(lag["path"])
     with pytest.raises(ValueError, match="--engine fmu"):

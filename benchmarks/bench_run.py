@@ -1,0 +1,187 @@
+"""Speed of a whole run of the paper's scenario through the FMUs (issue 9's figures).
+
+    python benchmarks/bench_run.py [--repeat 5] [--scenario FILE ...] [--skip-cli]
+
+For each scenario (default: scenarios/paper_fig4.toml and its DFL comparison
+scenarios/paper_fig4_dfl_a.toml) it prints medians over ``--repeat`` runs of:
+
+* the CLI: wall time of ``wmr-cosim run SCENARIO --no-figures`` in a fresh process, Python
+  start-up and imports included, with the FMUs already built; and the time the figures add;
+* one co-simulation in this process: its wall time and the time spent in each FMU's calls
+  (controller, robot; FMI calls included) as the master measures them, the master being the
+  rest; the robot's share is also given of the CLI's wall time;
+* the numerics alone, timed on the Python engine doing the same work (controller.evaluate and
+  Robot.do_step, same results): the FMI and master overhead is the co-simulation's wall time
+  minus those;
+* the controller's latency at its sampling instants through its FMU alone: from setting the
+  measured state (fmi2SetReal) to the torque read back (fmi2GetReal), p50 and p99, and the same
+  with the fmi2DoStep that follows. The inputs are the measurements the co-simulation gave the
+  controller, replayed, so the FMU solves the same problems as in the run.
+
+The machine is shared; the spread (min–max) is printed beside each median.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from cosim.engine import run_python  # noqa: E402
+from cosim.fmi import Slave  # noqa: E402
+from cosim.fmu_build import build  # noqa: E402
+from cosim.run import ColumnRecorder  # noqa: E402
+from cosim.scenario import Scenario, load_scenario  # noqa: E402
+from cosim.system import FMU_NAMES, controller_parameters, fmus_needed, recorded_columns, run_fmu  # noqa: E402
+from plant_models.robot import STATE_NAMES  # noqa: E402
+
+DEFAULT_SCENARIOS = (ROOT / "scenarios" / "paper_fig4.toml", ROOT / "scenarios" / "paper_fig4_dfl_a.toml")
+
+
+def spread(values: Sequence[float], unit: str = "s", scale: float = 1.0, digits: int = 3) -> str:
+    """'median unit (min–max)' of ``values`` times ``scale``."""
+    v = [x * scale for x in values]
+    return f"{statistics.median(v):.{digits}f} {unit} ({min(v):.{digits}f}–{max(v):.{digits}f})"
+
+
+def cli_wall(scenario: Path, fmu_dir: Path, figures: bool, repeat: int) -> list[float]:
+    """Wall times of ``python -m cosim.cli run`` in fresh processes [s]."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    times = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(repeat):
+            cmd = [sys.executable, "-m", "cosim.cli", "run", str(scenario), "--quiet",
+                   "--fmu-dir", str(fmu_dir), "--out", str(Path(tmp) / f"run{i}")]
+            if not figures:
+                cmd.append("--no-figures")
+            start = time.perf_counter()
+            subprocess.run(cmd, check=True, env=env, cwd=tmp)
+            times.append(time.perf_counter() - start)
+    return times
+
+
+def controller_inputs(scenario: Scenario, columns: dict[str, np.ndarray]) -> list[tuple[float, list[float]]]:
+    """(t_k, measured state given to the controller) at each of its communication points."""
+    every = round(scenario.controller.step / scenario.step)
+    t = columns["time"]
+    states = np.column_stack([columns[f"controller.{s}"] for s in STATE_NAMES])
+    return [(float(t[i]), states[i].tolist()) for i in range(0, len(t) - 1, every)]
+
+
+def latencies(
+    scenario: Scenario, fmu_dir: Path, inputs: list[tuple[float, list[float]]]
+) -> tuple[list[float], list[float]]:
+    """Per communication point: set inputs → tau read [s], and the same up to fmi2DoStep's end [s]."""
+    slave = Slave(fmu_dir / f"{FMU_NAMES[scenario.controller.kind]}.fmu", "controller")
+    to_tau, to_step = [], []
+    try:
+        slave.instantiate()
+        slave.setup_experiment(0.0)
+        slave.enter_initialization_mode()
+        params = controller_parameters(scenario)
+        slave.set(list(params), list(params.values()))
+        slave.exit_initialization_mode()
+        set_state = slave.writer(list(STATE_NAMES))
+        get_tau = slave.reader(["tau1", "tau2"])
+        h = scenario.controller.step
+        for t, xi in inputs:
+            start = time.perf_counter()
+            set_state(xi)
+            get_tau()
+            mid = time.perf_counter()
+            status = slave.do_step(t, h)
+            end = time.perf_counter()
+            if status >= 2:
+                raise RuntimeError(f"the controller FMU refused the step at t = {t:g} s: {slave.log[-1:]}")
+            to_tau.append(mid - start)
+            to_step.append(end - start)
+    finally:
+        slave.free()
+    return to_tau, to_step
+
+
+def bench(path: Path, fmu_dir: Path, repeat: int, skip_cli: bool) -> None:
+    scenario = load_scenario(path)
+    print(f"\n== {scenario.name} ({scenario.controller.kind}): {scenario.stop_time:g} s simulated, "
+          f"base step {scenario.step:g} s, controller step {scenario.controller.step:g} s, {repeat} runs")
+    cli = []
+    if not skip_cli:
+        cli = cli_wall(path, fmu_dir, figures=False, repeat=repeat)
+        with_figures = cli_wall(path, fmu_dir, figures=True, repeat=repeat)
+        extra = statistics.median(with_figures) - statistics.median(cli)
+        print(f"CLI run --no-figures        {spread(cli)}")
+        print(f"CLI run with figures        {spread(with_figures)}: the figures add {extra:.3f} s")
+    walls, ctrl, plant, columns = [], [], [], None
+    for _ in range(repeat):
+        recorder = ColumnRecorder(recorded_columns(scenario))
+        stats = run_fmu(scenario, fmu_dir, observers=(recorder,))
+        walls.append(stats.wall_time)
+        ctrl.append(stats.controller_time)
+        plant.append(stats.plant_time)
+        columns = recorder.columns()
+    master = [w - c - p for w, c, p in zip(walls, ctrl, plant, strict=True)]
+    wall = statistics.median(walls)
+
+    def share(values: list[float], of: float) -> str:
+        return f"{100 * statistics.median(values) / of:4.1f} %"
+
+    print(f"co-simulation in-process    {spread(walls)}")
+    print(f"  controller FMU calls      {spread(ctrl)}  {share(ctrl, wall)}")
+    print(f"  robot FMU calls           {spread(plant)}  {share(plant, wall)}"
+          + (f"  ({share(plant, statistics.median(cli))} of the CLI run)" if cli else ""))
+    print(f"  master (the rest)         {spread(master)}  {share(master, wall)}")
+    num_ctrl, num_plant = [], []
+    for _ in range(repeat):
+        stats = run_python(scenario)
+        num_ctrl.append(stats.controller_time)
+        num_plant.append(stats.plant_time)
+    overhead = wall - statistics.median(num_ctrl) - statistics.median(num_plant)
+    print(f"numerics (Python engine)    controller.evaluate {spread(num_ctrl)}, "
+          f"Robot.do_step {spread(num_plant)}")
+    print(f"  FMI and master overhead   {overhead:.3f} s  {100 * overhead / wall:4.1f} % of the run")
+    assert columns is not None
+    inputs = controller_inputs(scenario, columns)
+    to_tau, to_step = [], []
+    for _ in range(repeat):
+        a, b = latencies(scenario, fmu_dir, inputs)
+        to_tau.append(a)
+        to_step.append(b)
+    for label, runs in (("set inputs → tau read", to_tau), ("  … → fmi2DoStep done", to_step)):
+        p50 = [float(np.percentile(r, 50)) for r in runs]
+        p99 = [float(np.percentile(r, 99)) for r in runs]
+        print(f"latency {label:<24}p50 {spread(p50, 'ms', 1e3, 2)}  p99 {spread(p99, 'ms', 1e3, 2)}"
+              f"  ({len(inputs)} instants)")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=5, help="runs per figure (default 5)")
+    parser.add_argument("--scenario", type=Path, nargs="+", default=list(DEFAULT_SCENARIOS))
+    parser.add_argument("--fmu-dir", type=Path, default=ROOT / "build" / "fmus")
+    parser.add_argument("--skip-cli", action="store_true", help="no CLI runs (in-process figures only)")
+    args = parser.parse_args()
+    scenarios = [load_scenario(p) for p in args.scenario]
+    build(fmus_needed(scenarios), args.fmu_dir, log=lambda _msg: None)
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"machine {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+          f"Python {platform.python_version()}, load average {load:.2f} at the start")
+    for path in args.scenario:
+        bench(path, args.fmu_dir, args.repeat, args.skip_cli)
+    sys.stdout.flush()
+    os._exit(0)  # pythonfmu 0.7's exit-time destructors after many instances (see cosim.cli)
+
+
+if __name__ == "__main__":
+    main()

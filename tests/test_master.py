@@ -1,0 +1,114 @@
+"""The master's work per communication point (issue 9): batched FMI calls, the reference columns.
+
+The co-simulation's results are checked elsewhere against the Python engine, to the bit
+(tests/test_engines.py, tests/test_wiring.py); here: that the master reaches them with one
+fmi2SetReal and two fmi2GetReal per base step on the robot, and that the reference columns it
+evaluates in blocks are the values :meth:`FlatReference.at` gives row by row.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import subprocess
+import sys
+import textwrap
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from cosim.engine import make_reference
+from cosim.scenario import load_scenario
+from cosim.system import ReferenceColumns, build_execution
+from tests.conftest import ROOT, SCENARIOS
+from tests.fmu_support import built_fmus  # noqa: F401 - the session fixture
+
+H = 0.01  # the paper's base step [s]
+
+
+def test_reference_columns_are_the_reference_row_by_row() -> None:
+    """Blocks of ReferenceColumns.CHUNK rows against FlatReference.at at each t = n·h, to the bit,
+    across block boundaries."""
+    scenario = load_scenario(SCENARIOS / "paper_fig4.toml")
+    columns = ReferenceColumns(make_reference(scenario.reference, scenario.controller.model), H)
+    one_by_one = make_reference(scenario.reference, scenario.controller.model)
+    n_rows = 2 * ReferenceColumns.CHUNK + 7
+    got = np.array([columns(n * H) for n in range(n_rows)])
+    want = np.array([one_by_one.at(n * H)[0] for n in range(n_rows)])
+    assert got.shape == (n_rows, 5)
+    assert np.array_equal(got, want)
+
+
+def counted(slave, calls: Counter) -> None:
+    """Count the FMI calls the master makes on ``slave`` (its readers, writers and steps)."""
+    reader, writer, do_step = slave.reader, slave.writer, slave.do_step
+
+    def counting_reader(names):
+        read = reader(names)
+
+        def call():
+            calls["get"] += 1
+            return read()
+
+        return call
+
+    def counting_writer(names):
+        write = writer(names)
+
+        def call(values):
+            calls["set"] += 1
+            calls["set " + ",".join(names)] += 1
+            return write(values)
+
+        return call
+
+    def counting_step(t, h):
+        calls["step"] += 1
+        return do_step(t, h)
+
+    slave.reader, slave.writer, slave.do_step = counting_reader, counting_writer, counting_step
+
+
+def test_the_robot_gets_one_set_and_two_gets_per_base_step(built_fmus: dict[str, Path]) -> None:  # noqa: F811
+    """The paper's loop, 1 s: per base step the robot's state is read once for the controller,
+    its four inputs (w1, w2 from the disturbances, tau1, tau2 from the controller) are set in
+    one call, and its applied torques read once; the controller is called at its 0.2 s points only."""
+    scenario = dataclasses.replace(load_scenario(SCENARIOS / "paper_fig4.toml"), stop_time=1.0)
+    execution, _ = build_execution(scenario, next(iter(built_fmus.values())).parent)
+    plant, controller = Counter(), Counter()
+    counted(execution.members["plant"].slave, plant)
+    counted(execution.members["controller"].slave, controller)
+    rows: list = []
+    execution.run(scenario.stop_time, [rows.append])
+    exchanges, steps = 101, 100
+    assert len(rows) == exchanges
+    initial = 1  # at initialisation: the parameters set, the start values of the recorded inputs read
+    assert plant["step"] == steps and plant["get"] == initial + 2 * exchanges
+    assert plant["set"] == initial + exchanges
+    assert plant["set w1,w2,tau1,tau2"] == exchanges
+    points = 6  # t = 0, 0.2, …, 1.0
+    assert controller["set"] == initial + points and controller["step"] == points - 1
+    assert controller["get"] == initial + 2 * points  # the torques for the robot, then the rest
+
+
+def test_a_dfl_run_loads_neither_the_solver_nor_matplotlib(tmp_path: Path) -> None:
+    """Loading a DFL scenario and running it through the FMUs without figures imports no cvxpy,
+    scipy or matplotlib into the master's process (the FMU's own modules included)."""
+    script = textwrap.dedent(
+        f"""
+        import os, sys
+        from pathlib import Path
+        from cosim.cli import main
+        code = main(["run", {str(SCENARIOS / "paper_fig4_dfl_a.toml")!r}, "--no-figures", "--quiet",
+                     "--out", {str(tmp_path / "out")!r}, "--fmu-dir", {str(tmp_path / "fmus")!r}])
+        heavy = sorted(m for m in ("cvxpy", "scipy", "matplotlib") if m in sys.modules)
+        print(code, " ".join(heavy) or "none", flush=True)
+        os._exit(0)
+        """
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=300,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+    assert proc.stdout.split() == ["0", "none"], proc.stderr[-2000:]
