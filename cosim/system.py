@@ -25,8 +25,8 @@ from cosim.master import Connection, Execution, Member
 from cosim.results import COLUMNS
 from cosim.scenario import Scenario
 from fmu_controller.config import DFLConfig, MHHinfConfig
-from fmu_controller.references import to_json
 from fmu_controller.reference import FlatReference
+from fmu_controller.references import to_json
 from plant_models.robot import STATE_NAMES
 
 #: The model name (and file stem) of the FMU for the plant and for each controller kind.
