@@ -131,6 +131,7 @@ class Slave:
 
     # -- the standard's calls ------------------------------------------------------
     def _call(self, call: str, fn, *args):
+        self._component()  # never a call into a freed (or never instantiated) instance
         try:
             return fn(*args)
         except FMICallException as exc:

@@ -20,7 +20,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import maximum_filter1d, uniform_filter1d
 
 from fmu_controller.reference import FlatReference
 from fmu_controller.time_scaling import RateProfile, scaled
@@ -210,6 +209,8 @@ def along_path_profile(
     Raises:
         ReferenceRequestError: the slowed reference falls below min_speed.
     """
+    from scipy.ndimage import maximum_filter1d, uniform_filter1d  # here: importing scipy costs ~0.3 s
+
     unscaled = check(reference, limits, horizon)
     s_grid = np.arange(0.0, horizon + PROFILE_WINDOW + PROFILE_STEP, PROFILE_STEP)
     rate = np.ones_like(s_grid)

@@ -14,7 +14,6 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.interpolate import PPoly, make_interp_spline
 
 from fmu_controller.reference import FlatOutputs, FlatReference
 from plant_models.parameters import RobotParameters
@@ -252,6 +251,8 @@ class WaypointReference(PiecewiseReference):
         pts = np.vstack((self.points, self.points[:1])) if closed else self.points
         chords = np.hypot(*np.diff(pts, axis=0).T)
         self.times = np.r_[0.0, np.cumsum(chords)] / self.speed
+        from scipy.interpolate import PPoly, make_interp_spline  # here: importing scipy costs ~0.3 s
+
         if closed:
             spline = make_interp_spline(self.times, pts, k=DEGREE, bc_type="periodic")
         else:

@@ -23,7 +23,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import PPoly, make_interp_spline
 
 from fmu_controller.reference import FlatOutputs, FlatReference
 
@@ -66,6 +65,8 @@ class TimeMap:
         self.factor = float(factor)
         self.profile = profile
         if profile is not None:
+            from scipy.interpolate import PPoly, make_interp_spline  # here: importing scipy costs ~0.3 s
+
             knots = np.asarray(profile.knots)
             flat_end = [(1, 0.0), (2, 0.0)]  # ρ' = ρ'' = 0: σ is C^3 where the rate stays constant
             rate = make_interp_spline(knots, np.asarray(profile.rates), k=5, bc_type=(flat_end, flat_end))

@@ -112,3 +112,26 @@ def test_a_dfl_run_loads_neither_the_solver_nor_matplotlib(tmp_path: Path) -> No
         env={**os.environ, "PYTHONPATH": str(ROOT)},
     )
     assert proc.stdout.split() == ["0", "none"], proc.stderr[-2000:]
+
+
+def test_calls_on_a_freed_instance_are_refused_before_they_reach_the_fmu(built_fmus: dict[str, Path]) -> None:  # noqa: F811
+    """A call on a freed FMU instance would be a use after free in the FMU's library (an FMU
+    cannot answer it); the master's Slave refuses it with an error naming the instance."""
+    import pytest
+
+    from cosim.fmi import Slave
+
+    slave = Slave(built_fmus["WMRPlant"], "freed")
+    with pytest.raises(RuntimeError, match=r"freed.*not instantiated"):
+        slave.get(["x"])  # before fmi2Instantiate
+    slave.instantiate()
+    slave.setup_experiment(0.0)
+    slave.enter_initialization_mode()
+    slave.exit_initialization_mode()
+    assert slave.do_step(0.0, 0.01) == 0
+    slave.free()
+    for call in (lambda: slave.get(["x"]), lambda: slave.set(["tau1"], [1.0]),
+                 lambda: slave.do_step(0.01, 0.01), lambda: slave.setup_experiment(0.0)):
+        with pytest.raises(RuntimeError, match=r"freed.*not instantiated"):
+            call()
+    slave.free()  # twice is harmless
