@@ -24,7 +24,7 @@ from cosim.signals import SIGNAL_KINDS, Signal, TableSignal, make_signal
 from cosim.toml_table import MULTIPLE_TOL, ScenarioError, Table, describe, is_multiple, read_toml
 from cosim.wiring import EventSpec, FMUSpec, Link, Wiring
 
-__all__ = ["MULTIPLE_TOL", "Scenario", "ScenarioError", "load_scenario"]
+__all__ = ["MULTIPLE_TOL", "Scenario", "ScenarioError", "load_scenario", "parse_scenario"]
 from fmu_controller.config import DFL_GAIN_SETS, DFLConfig, MHHinfConfig
 from plant_models.parameters import RobotParameters
 
@@ -326,7 +326,17 @@ def load_scenario(path: str | Path) -> Scenario:
         ScenarioError: any problem, with a one-line message naming the file and the key.
     """
     path = Path(path)
-    root = Table(path, "", read_toml(path))
+    return parse_scenario(read_toml(path), path)
+
+
+def parse_scenario(data: dict[str, Any], path: Path) -> Scenario:
+    """Validate the parsed TOML ``data`` of a scenario; ``path`` is the file it stands for
+    (errors name it, and relative file names are resolved beside it).
+
+    Raises:
+        ScenarioError: any problem, with a one-line message naming ``path`` and the key.
+    """
+    root = Table(path, "", data)
     head = root.subtable("scenario", required=True)
     name = head.string("name", path.stem)
     if "/" in name or "\\" in name:

@@ -88,15 +88,25 @@ def recorded_columns(scenario: Scenario) -> list[str]:
     return [*standard, *extra, *(c for c in COLUMNS if c.startswith("reference."))]
 
 
-def build_execution(scenario: Scenario, fmu_dir: Path) -> tuple[Execution, Callable[[float], list[float]]]:
-    """The execution of ``scenario`` on the FMUs in ``fmu_dir``, and the reference columns."""
+#: Makes the slave of an instance from its .fmu file and instance name (default: a fresh :class:`Slave`).
+SlaveFactory = Callable[[Path, str], Slave]
+
+
+def build_execution(
+    scenario: Scenario, fmu_dir: Path, make_slave: SlaveFactory = Slave
+) -> tuple[Execution, Callable[[float], list[float]]]:
+    """The execution of ``scenario`` on the FMUs in ``fmu_dir``, and the reference columns.
+
+    ``make_slave`` gives the slave of each instance, e.g. one kept loaded across runs
+    (cosim.slave_pool).
+    """
     if scenario.reference.kind != "eight":
         raise ValueError(
             f"the FMUs implement the eight-shaped reference only, not {scenario.reference.kind!r}"
         )
     reference = make_reference(scenario.reference, scenario.controller.model)
-    plant = Slave(fmu_dir / f"{FMU_NAMES['plant']}.fmu", "plant")
-    controller = Slave(fmu_dir / f"{FMU_NAMES[scenario.controller.kind]}.fmu", "controller")
+    plant = make_slave(fmu_dir / f"{FMU_NAMES['plant']}.fmu", "plant")
+    controller = make_slave(fmu_dir / f"{FMU_NAMES[scenario.controller.kind]}.fmu", "controller")
     members = {
         "plant": Member(plant, 1, plant_parameters(scenario, initial_state(scenario, reference))),
         "controller": Member(
@@ -105,7 +115,7 @@ def build_execution(scenario: Scenario, fmu_dir: Path) -> tuple[Execution, Calla
     }
     for extra in scenario.fmus:
         members[extra.name] = Member(
-            Slave(extra.path, extra.name), round(extra.step / scenario.step), dict(extra.parameters)
+            make_slave(extra.path, extra.name), round(extra.step / scenario.step), dict(extra.parameters)
         )
     connections = [Connection(lk.source, lk.output, lk.target, lk.input) for lk in scenario.links]
     manipulators = scenario.manipulators()
@@ -126,9 +136,13 @@ def run_fmu(
     fmu_dir: Path,
     observers: Sequence[Callable[[Sequence[float]], None]] = (),
     progress: Callable[[float], None] | None = None,
+    make_slave: SlaveFactory = Slave,
 ) -> RunStatistics:
-    """Co-simulate ``scenario`` through the FMUs in ``fmu_dir``; rows go to the observers."""
-    execution, reference_columns = build_execution(scenario, fmu_dir)
+    """Co-simulate ``scenario`` through the FMUs in ``fmu_dir``; rows go to the observers.
+
+    ``make_slave``: as for :func:`build_execution`.
+    """
+    execution, reference_columns = build_execution(scenario, fmu_dir, make_slave)
     stats = RunStatistics()
     every = execution.members["controller"].every
     i_solve = 1 + execution.recorded.index(("controller", "solve_time"))
