@@ -144,6 +144,12 @@ def cmd_export_ssp(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from cosim.sweep_cli import sweep
+
+    return sweep(args, RunError)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="wmr-cosim",
@@ -190,6 +196,9 @@ def build_parser() -> argparse.ArgumentParser:
     ssp.add_argument("-o", "--output", type=Path, required=True, help="the .ssp file to write")
     ssp.add_argument("--fmu-dir", type=Path, default=DEFAULT_FMU_DIR, help="as for run")
     ssp.set_defaults(func=cmd_export_ssp, quiet=True)
+    from cosim.sweep_cli import add_sweep_parser
+
+    add_sweep_parser(sub, cmd_sweep, DEFAULT_FMU_DIR)
     return parser
 
 

@@ -139,12 +139,12 @@ def run_case(task: CaseTask) -> dict[str, Any]:
 # -- executors ----------------------------------------------------------------------------------------
 @dataclass
 class Pool:
-    """An executor factory and how many cases to keep in flight on it."""
+    """An executor factory, how many cases to keep in flight on it, and how many run at once."""
 
     make: Callable[[], cf.Executor]
     in_flight: int
     label: str
-    local: bool
+    slots: int
 
 
 def local_pool(workers: int) -> Pool:
@@ -155,7 +155,7 @@ def local_pool(workers: int) -> Pool:
     def make() -> cf.Executor:
         return cf.ProcessPoolExecutor(max_workers=workers, mp_context=context)
 
-    return Pool(make, workers, f"{workers} local worker process(es)", local=True)
+    return Pool(make, workers, f"{workers} local worker process(es)", workers)
 
 
 @contextmanager
@@ -172,7 +172,7 @@ def dask_pool(address: str) -> Iterator[Pool]:
             lambda: client.get_executor(pure=False),
             max(2, 2 * threads),
             f"Dask scheduler {address} ({len(client.nthreads())} worker(s), {threads} thread(s))",
-            local=False,
+            max(1, threads),
         )
     finally:
         client.close()
@@ -213,6 +213,7 @@ class SweepReport:
     Attributes:
         total: cases in the campaign.  skipped: already done.  ran: run now.  failed: of those run.
         elapsed: wall time of running them [s].  workers: label of the pool.
+        slots: cases the pool runs at once.
         case_times: each run case's time in its worker [s].  run_times: each one's run loop [s].
     """
 
@@ -222,6 +223,7 @@ class SweepReport:
     failed: int = 0
     elapsed: float = 0.0
     workers: str = ""
+    slots: int = 1
     case_times: list[float] | None = None
     run_times: list[float] | None = None
 
@@ -279,7 +281,7 @@ def run_cases(
     """Run the cases of ``campaign`` not yet in ``out_dir``/cases; write each one as it ends."""
     cases_dir = out_dir / CASES_DIR
     cases_dir.mkdir(parents=True, exist_ok=True)
-    report = SweepReport(total=len(cases), workers=pool.label, case_times=[], run_times=[])
+    report = SweepReport(total=len(cases), workers=pool.label, slots=pool.slots, case_times=[], run_times=[])
     by_id = {c.case_id: c for c in cases}
     todo: list[CaseTask] = []
     for case in cases:
@@ -313,7 +315,7 @@ def run_cases(
     while pending:
         suspects, pending = _submit_all(pool, pending, done)
         for task in suspects:  # alone in a fresh pool each: one that kills its worker again is the culprit
-            if any(_submit_all(Pool(pool.make, 1, pool.label, pool.local), [task], done)):
+            if any(_submit_all(Pool(pool.make, 1, pool.label, pool.slots), [task], done)):
                 done(task, _failure("the worker process running this case died"))
     report.elapsed = time.perf_counter() - start
     return report

@@ -1,0 +1,272 @@
+"""A campaign's results assembled from its case files: cases.csv, figures and summary.md.
+
+``cases.csv`` has one row per case of the campaign, in case order: ``case``, ``status``,
+``error``, ``expect_failures``, the varied inputs (their override paths), then every
+metric (dotted metrics.json paths) and the timings ``case_time`` / ``run_time`` [s] last.
+A case without a file (not run yet) is not in the table. Figures (matplotlib, Agg):
+
+* ``vs_inputs.png``: peak commanded torque and the error metric against each varied input;
+* ``tradeoff.png``: the γ metric against peak torque and against the error metric;
+* ``worst_cases.png``: the cases of largest error and of largest peak torque.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import statistics
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from cosim.campaign import Campaign, Case
+from cosim.sweep import SweepReport, case_path, identity, read_case
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+CASES_CSV = "cases.csv"
+SUMMARY_MD = "summary.md"
+VS_INPUTS_PNG = "vs_inputs.png"
+TRADEOFF_PNG = "tradeoff.png"
+WORST_PNG = "worst_cases.png"
+PEAK = "peak_tau_commanded"
+WORST_SHOWN = 10
+DPI = 110
+
+
+def collect(campaign: Campaign, cases: Sequence[Case], out_dir: Path, engine: str) -> list[dict[str, Any]]:
+    """The stored records of ``cases`` that match the campaign (inputs, base, engine), in case order."""
+    records = []
+    for case in cases:
+        record = read_case(case_path(out_dir, case))
+        if record is not None and record.get("identity") == identity(campaign, case, engine):
+            records.append(record)
+    return records
+
+
+def _cell(value: Any) -> Any:
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, (list, dict)):
+        return repr(value)
+    return value
+
+
+def write_table(campaign: Campaign, records: Sequence[Mapping[str, Any]], out_dir: Path) -> Path:
+    """cases.csv (atomically)."""
+    metric_names: list[str] = []
+    for r in records:
+        metric_names.extend(k for k in r["metrics"] if k not in metric_names)
+    head = ["case", "status", "error", "expect_failures", *campaign.varied, *metric_names,
+            "case_time", "run_time"]
+    path = out_dir / CASES_CSV
+    partial = out_dir / f".{CASES_CSV}.partial"
+    with partial.open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(head)
+        for r in records:
+            timing = r.get("timing") or {}
+            writer.writerow(_cell(v) for v in (
+                r["case"], r["status"], r["error"], "; ".join(r.get("expect_failures") or []),
+                *(r["inputs"].get(p) for p in campaign.varied),
+                *(r["metrics"].get(m) for m in metric_names),
+                timing.get("case_time"), timing.get("run_time"),
+            ))
+    partial.replace(path)
+    return path
+
+
+def _number(value: Any) -> float | None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    return float(value) if math.isfinite(value) else None
+
+
+def _ok(records: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
+    return [r for r in records if r["status"] == "ok"]
+
+
+def _worst(records: Sequence[Mapping[str, Any]], metric: str) -> list[Mapping[str, Any]]:
+    ranked = [r for r in _ok(records) if _number(r["metrics"].get(metric)) is not None]
+    ranked.sort(key=lambda r: (-r["metrics"][metric], r["index"]))
+    return ranked[:WORST_SHOWN]
+
+
+# -- figures ------------------------------------------------------------------------------------------
+def _figure(width: float, height: float) -> Figure:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width, height), dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _points(records: Sequence[Mapping[str, Any]], x: str, y: str, x_input: bool) -> tuple[list, list]:
+    xs, ys = [], []
+    for r in _ok(records):
+        xv = _number((r["inputs"] if x_input else r["metrics"]).get(x))
+        yv = _number(r["metrics"].get(y))
+        if xv is not None and yv is not None:
+            xs.append(xv)
+            ys.append(yv)
+    return xs, ys
+
+
+def write_figures(campaign: Campaign, records: Sequence[Mapping[str, Any]], out_dir: Path) -> list[Path]:
+    """The three figures (those with something to draw)."""
+    written = []
+    limit = next((_number(r["metrics"].get("torque_limit")) for r in _ok(records)), None)
+    numeric_inputs = [p for p in campaign.varied if _points(records, p, PEAK, True)[0]]
+    if numeric_inputs:
+        n = len(numeric_inputs)
+        fig = _figure(3.2 * n, 5.0)
+        axes = fig.subplots(2, n, squeeze=False)
+        for j, p in enumerate(numeric_inputs):
+            for i, metric in enumerate((PEAK, campaign.error_metric)):
+                ax = axes[i][j]
+                xs, ys = _points(records, p, metric, True)
+                ax.plot(xs, ys, "o", markersize=3, alpha=0.7)
+                if metric == PEAK and limit is not None:
+                    ax.axhline(limit, color="k", linestyle="--", linewidth=0.8, label="τ_max")
+                ax.set_xlabel(p, fontsize=8)
+                ax.set_ylabel("peak |τ| commanded [N·m]" if metric == PEAK else metric, fontsize=8)
+                ax.tick_params(labelsize=7)
+        fig.suptitle(f"{campaign.name}: against the varied inputs", fontsize=10)
+        fig.savefig(out_dir / VS_INPUTS_PNG)
+        written.append(out_dir / VS_INPUTS_PNG)
+    if _points(records, campaign.gamma_metric, PEAK, False)[0]:
+        fig = _figure(9.0, 3.8)
+        axes = fig.subplots(1, 2)
+        for ax, metric, label in ((axes[0], PEAK, "peak |τ| commanded [N·m]"),
+                                  (axes[1], campaign.error_metric, campaign.error_metric)):
+            xs, ys = _points(records, campaign.gamma_metric, metric, False)
+            ax.plot(xs, ys, "o", markersize=3, alpha=0.7)
+            if metric == PEAK and limit is not None:
+                ax.axhline(limit, color="k", linestyle="--", linewidth=0.8)
+            ax.set_xlabel(f"γ ({campaign.gamma_metric})", fontsize=8)
+            ax.set_ylabel(label, fontsize=8)
+        fig.suptitle(f"{campaign.name}: γ against peak torque and error", fontsize=10)
+        fig.savefig(out_dir / TRADEOFF_PNG)
+        written.append(out_dir / TRADEOFF_PNG)
+    worst_error, worst_peak = _worst(records, campaign.error_metric), _worst(records, PEAK)
+    if worst_error:
+        fig = _figure(9.0, 3.8)
+        axes = fig.subplots(1, 2)
+        for ax, worst, metric in ((axes[0], worst_error, campaign.error_metric), (axes[1], worst_peak, PEAK)):
+            labels = [r["case"].removeprefix("case-") for r in worst]
+            ax.barh(labels[::-1], [r["metrics"][metric] for r in worst][::-1])
+            if metric == PEAK and limit is not None:
+                ax.axvline(limit, color="k", linestyle="--", linewidth=0.8)
+            ax.set_xlabel(metric, fontsize=8)
+            ax.set_ylabel("case", fontsize=8)
+            ax.tick_params(labelsize=7)
+        fig.suptitle(f"{campaign.name}: the worst cases", fontsize=10)
+        fig.savefig(out_dir / WORST_PNG)
+        written.append(out_dir / WORST_PNG)
+    return written
+
+
+# -- summary -----------------------------------------------------------------------------------------
+def _fmt(value: Any) -> str:
+    if value is None:
+        return "–"
+    if isinstance(value, bool):
+        return "yes" if value else "**NO**"
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)
+
+
+def _stats_row(records: Sequence[Mapping[str, Any]], metric: str) -> str:
+    values = [v for r in _ok(records) if (v := _number(r["metrics"].get(metric))) is not None]
+    if not values:
+        return f"| {metric} | – | – | – | – |"
+    return (f"| {metric} | {_fmt(min(values))} | {_fmt(statistics.median(values))} | "
+            f"{_fmt(max(values))} | {len(values)} |")
+
+
+def _cases_table(campaign: Campaign, rows: Sequence[Mapping[str, Any]], metrics: Sequence[str]) -> list[str]:
+    head = ["case", *campaign.varied, *metrics]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        cells = [r["case"], *(_fmt(r["inputs"].get(p)) for p in campaign.varied),
+                 *(_fmt(r["metrics"].get(m)) for m in metrics)]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def write_summary(
+    campaign: Campaign, records: Sequence[Mapping[str, Any]], out_dir: Path, report: SweepReport,
+    engine: str, figures: Sequence[Path],
+) -> Path:
+    """summary.md (atomically)."""
+    ok = _ok(records)
+    failed = [r for r in records if r["status"] != "ok"]
+    held = [r for r in ok if r["metrics"].get("limit_held") is True]
+    expect_ok = [r for r in ok if not r.get("expect_failures")]
+    lines = [f"# Campaign {campaign.name}", ""]
+    if campaign.description:
+        lines += [campaign.description, ""]
+    lines += [
+        f"Base scenario `{campaign.base.name}`, engine `{engine}`, {campaign.size} case(s)"
+        + (f" (seed {campaign.seed}, {campaign.samples} sample(s) per grid point)" if campaign.draws else "")
+        + ".",
+        "",
+        "| | cases |",
+        "|---|---|",
+        f"| done | {len(records)} of {campaign.size} |",
+        f"| succeeded | {len(ok)} |",
+        f"| failed | {len(failed)} |",
+        f"| torque limit held | {len(held)} of {len(ok)} |",
+    ]
+    if campaign.expectations:
+        lines.append(f"| [expect] met | {len(expect_ok)} of {len(ok)} |")
+    lines += ["", "## Metrics over the succeeded cases", "", "| metric | min | median | max | cases |",
+              "|---|---|---|---|---|"]
+    for metric in (PEAK, "peak_tau_applied", campaign.error_metric, campaign.gamma_metric,
+                   "steps_relaxed", "steps_solver_failed"):
+        lines.append(_stats_row(records, metric))
+    shown = [PEAK, campaign.error_metric, campaign.gamma_metric, "limit_held"]
+    for title, metric in (("largest error", campaign.error_metric), ("largest peak torque", PEAK)):
+        worst = _worst(records, metric)
+        if worst:
+            lines += ["", f"## Worst cases: {title} ({metric})", "", *_cases_table(campaign, worst, shown)]
+    if failed:
+        lines += ["", "## Failed cases", "", "| case | error |", "|---|---|"]
+        lines += [f"| {r['case']} | {r['error']} |" for r in failed]
+    missed = [r for r in ok if r.get("expect_failures")]
+    if missed:
+        lines += ["", "## Cases that miss [expect]", "", "| case | what |", "|---|---|"]
+        lines += [f"| {r['case']} | {'; '.join(r['expect_failures'])} |" for r in missed]
+    lines += ["", "## This run", ""]
+    if report.ran:
+        run_times = report.run_times or []
+        case_times = report.case_times or []
+        per_minute = 60.0 * report.ran / report.elapsed if report.elapsed > 0 else None
+        lines += [
+            f"{report.ran} case(s) run on {report.workers} in {report.elapsed:.1f} s "
+            f"({_fmt(per_minute)} cases per minute); {report.skipped} skipped as already done.",
+        ]
+        if run_times and case_times and report.elapsed > 0:
+            busy = report.elapsed * report.slots / report.ran  # worker time per case, all included
+            lines += [
+                "",
+                f"Per case: run loop {statistics.mean(run_times):.3f} s (mean); in its worker "
+                f"{statistics.mean(case_times):.3f} s (scenario check, metrics, FMU instantiation or "
+                f"reset); {busy:.3f} s of worker time ({report.slots} slot(s) × elapsed / cases), "
+                f"so {busy - statistics.mean(run_times):.3f} s beyond the run loop "
+                "(worker start-up, scheduling, results).",
+            ]
+    else:
+        lines.append(f"Nothing run: all {report.skipped} case(s) were already done.")
+    if figures:
+        lines += ["", "## Figures", "", *(f"![{p.stem}]({p.name})" for p in figures)]
+    path = out_dir / SUMMARY_MD
+    partial = out_dir / f".{SUMMARY_MD}.partial"
+    partial.write_text("\n".join(lines) + "\n")
+    partial.replace(path)
+    return path
