@@ -311,18 +311,19 @@ def _window_names(data: Mapping[str, Any]) -> list[str]:
 
 def _validate(
     campaign: Path, culprits: Mapping[str, tuple[str, Any]], base_data: Mapping[str, Any], base: Path,
-    overrides: Mapping[str, Any], case: str | None = None,
-) -> tuple[dict[str, Any], Scenario]:
+    overrides: Mapping[str, Any], case: str | None = None, check: bool = True,
+) -> tuple[dict[str, Any], Scenario | None]:
     """The TOML ``base_data`` + ``overrides`` and its scenario, or a ScenarioError naming the
     campaign and the key.
 
     ``culprits``: {path: (section, value)} of the overrides an error may be blamed on.
+    ``check``: False to apply the overrides only (the scenario returned is then None).
     """
     where = f" in {case}" if case else ""
     values = ", ".join(f"{p} = {v!r}" for p, (_s, v) in culprits.items())
     try:
         data = apply_overrides(base_data, overrides)
-        return data, parse_scenario(data, base)
+        return data, parse_scenario(data, base) if check else None
     except OverrideError as err:
         bad = str(err).split(":", 1)[0]
         section = culprits[bad][0] if bad in culprits else "set"
@@ -371,15 +372,20 @@ def expand(campaign: Campaign) -> list[Case]:
             inputs: dict[str, Any] = dict(zip(campaign.grid, combo, strict=True))
             assert campaign.seed is not None or not campaign.draws
             inputs.update({d.path: d.sample(campaign.seed or 0, k) for d in campaign.draws})
-            try:
-                _resolve_plus(campaign.draws, inputs, apply_overrides(campaign.base_data,
-                                                                        {**campaign.fixed, **inputs}))
-            except ScenarioError as err:
-                raise ScenarioError(f"{campaign.path}: random.{err}") from None
-            overrides = {**campaign.fixed, **inputs}
             culprits = {p: ("grid" if p in campaign.grid else "random", inputs[p]) for p in campaign.varied}
+            if any(d.plus for d in campaign.draws):
+                drawn, _scenario = _validate(
+                    campaign.path, culprits, campaign.base_data, campaign.base, {**campaign.fixed, **inputs},
+                    case_id, check=False,
+                )
+                try:
+                    _resolve_plus(campaign.draws, inputs, drawn)
+                except ScenarioError as err:
+                    raise ScenarioError(f"{campaign.path}: random.{err}") from None
+            overrides = {**campaign.fixed, **inputs}
             data, scenario = _validate(
                 campaign.path, culprits, campaign.base_data, campaign.base, overrides, case_id
             )
+            assert scenario is not None
             cases.append(Case(index, case_id, g, k, inputs, overrides, data, scenario))
     return cases
