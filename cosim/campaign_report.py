@@ -7,7 +7,8 @@ A case without a file (not run yet) is not in the table. Figures (matplotlib, Ag
 
 * ``vs_inputs.png``: peak commanded torque and the error metric against each varied input;
 * ``tradeoff.png``: the γ metric against peak torque and against the error metric;
-* ``worst_cases.png``: the cases of largest error and of largest peak torque.
+* ``worst_cases.png``: the cases of largest error, and of largest peak torque (then longest
+  at the limit: the commanded torque is clipped to the limit, so its peak often ties).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ VS_INPUTS_PNG = "vs_inputs.png"
 TRADEOFF_PNG = "tradeoff.png"
 WORST_PNG = "worst_cases.png"
 PEAK = "peak_tau_commanded"
+LIMITED = "rows_limited"
 WORST_SHOWN = 10
 DPI = 110
 
@@ -90,8 +92,11 @@ def _ok(records: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
 
 
 def _worst(records: Sequence[Mapping[str, Any]], metric: str) -> list[Mapping[str, Any]]:
+    """The succeeded cases of largest ``metric`` (for the peak torque, which saturates at the
+    limit in most cases, ties go to the case longest at the limit: most rows_limited)."""
     ranked = [r for r in _ok(records) if _number(r["metrics"].get(metric)) is not None]
-    ranked.sort(key=lambda r: (-r["metrics"][metric], r["index"]))
+    ranked.sort(key=lambda r: (-r["metrics"][metric], -(_number(r["metrics"].get(LIMITED)) or 0.0)
+                               if metric == PEAK else 0.0, r["index"]))
     return ranked[:WORST_SHOWN]
 
 
@@ -156,12 +161,12 @@ def write_figures(campaign: Campaign, records: Sequence[Mapping[str, Any]], out_
     if worst_error:
         fig = _figure(9.0, 3.8)
         axes = fig.subplots(1, 2)
-        for ax, worst, metric in ((axes[0], worst_error, campaign.error_metric), (axes[1], worst_peak, PEAK)):
+        panels = ((axes[0], worst_error, campaign.error_metric, campaign.error_metric),
+                  (axes[1], worst_peak, LIMITED, "rows at the torque limit (cases of largest peak |τ|)"))
+        for ax, worst, metric, label in panels:
             labels = [r["case"].removeprefix("case-") for r in worst]
-            ax.barh(labels[::-1], [r["metrics"][metric] for r in worst][::-1])
-            if metric == PEAK and limit is not None:
-                ax.axvline(limit, color="k", linestyle="--", linewidth=0.8)
-            ax.set_xlabel(metric, fontsize=8)
+            ax.barh(labels[::-1], [_number(r["metrics"].get(metric)) or 0.0 for r in worst][::-1])
+            ax.set_xlabel(label, fontsize=8)
             ax.set_ylabel("case", fontsize=8)
             ax.tick_params(labelsize=7)
         fig.suptitle(f"{campaign.name}: the worst cases", fontsize=10)
@@ -230,8 +235,9 @@ def write_summary(
     for metric in (PEAK, "peak_tau_applied", campaign.error_metric, campaign.gamma_metric,
                    "steps_relaxed", "steps_solver_failed"):
         lines.append(_stats_row(records, metric))
-    shown = [PEAK, campaign.error_metric, campaign.gamma_metric, "limit_held"]
-    for title, metric in (("largest error", campaign.error_metric), ("largest peak torque", PEAK)):
+    shown = [PEAK, LIMITED, campaign.error_metric, campaign.gamma_metric, "limit_held"]
+    for title, metric in (("largest error", campaign.error_metric),
+                          ("largest peak torque, then longest at the limit", PEAK)):
         worst = _worst(records, metric)
         if worst:
             lines += ["", f"## Worst cases: {title} ({metric})", "", *_cases_table(campaign, worst, shown)]

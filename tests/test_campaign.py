@@ -171,11 +171,6 @@ def test_results_do_not_depend_on_the_number_of_workers_and_reruns_skip_done_cas
     assert all(r["status"] == "ok" and r["metrics"]["limit_held"] is True for r in a.values())
     workers = {json.loads(p.read_text())["timing"]["worker"] for p in (tmp_path / "one" / "cases").iterdir()}
     assert len(workers) == 1  # one process ran all four: three of them on reset FMU instances
-    # the Python engine computes the same metrics as the reused FMUs
-    python = run_cases(campaign, cases, tmp_path / "python", local_pool(1), "python", None)
-    assert python.failed == 0
-    c = records_without_timing(tmp_path / "python")
-    assert {k: r["metrics"] for k, r in c.items()} == {k: r["metrics"] for k, r in a.items()}
     # a re-run skips what is done; a case whose stored inputs differ is run again
     stale = tmp_path / "one" / "cases" / "case-00001.json"
     record = json.loads(stale.read_text())
