@@ -34,6 +34,7 @@ WORST_PNG = "worst_cases.png"
 PEAK = "peak_tau_commanded"
 LIMITED = "rows_limited"
 WORST_SHOWN = 10
+INPUTS_PER_ROW = 4
 DPI = 110
 
 
@@ -128,11 +129,16 @@ def write_figures(campaign: Campaign, records: Sequence[Mapping[str, Any]], out_
     numeric_inputs = [p for p in campaign.varied if _points(records, p, PEAK, True)[0]]
     if numeric_inputs:
         n = len(numeric_inputs)
-        fig = _figure(3.2 * n, 5.0)
-        axes = fig.subplots(2, n, squeeze=False)
-        for j, p in enumerate(numeric_inputs):
+        cols = min(n, INPUTS_PER_ROW)
+        rows = math.ceil(n / cols)
+        fig = _figure(3.2 * cols, 4.6 * rows)
+        axes = fig.subplots(2 * rows, cols, squeeze=False)
+        for k in range(n, rows * cols):  # the empty places of the last row
+            axes[2 * (k // cols)][k % cols].set_visible(False)
+            axes[2 * (k // cols) + 1][k % cols].set_visible(False)
+        for k, p in enumerate(numeric_inputs):
             for i, metric in enumerate((PEAK, campaign.error_metric)):
-                ax = axes[i][j]
+                ax = axes[2 * (k // cols) + i][k % cols]
                 xs, ys = _points(records, p, metric, True)
                 ax.plot(xs, ys, "o", markersize=3, alpha=0.7)
                 if metric == PEAK and limit is not None:
@@ -204,11 +210,26 @@ def _cases_table(campaign: Campaign, rows: Sequence[Mapping[str, Any]], metrics:
     return lines
 
 
+def run_entry(report: SweepReport) -> dict[str, Any]:
+    """One invocation's throughput for runs.json: times in s."""
+    run_times, case_times = report.run_times or [], report.case_times or []
+    per_case = report.elapsed * report.slots / report.ran if report.ran and report.elapsed > 0 else None
+    mean_run = statistics.mean(run_times) if run_times else None
+    return {
+        "workers": report.workers, "slots": report.slots, "ran": report.ran, "skipped": report.skipped,
+        "failed": report.failed, "elapsed": report.elapsed,
+        "cases_per_minute": 60.0 * report.ran / report.elapsed if report.ran and report.elapsed > 0 else None,
+        "mean_run_time": mean_run, "mean_case_time": statistics.mean(case_times) if case_times else None,
+        "worker_time_per_case": per_case,
+        "overhead_per_case": per_case - mean_run if per_case is not None and mean_run is not None else None,
+    }
+
+
 def write_summary(
-    campaign: Campaign, records: Sequence[Mapping[str, Any]], out_dir: Path, report: SweepReport,
-    engine: str, figures: Sequence[Path],
+    campaign: Campaign, records: Sequence[Mapping[str, Any]], out_dir: Path,
+    runs: Sequence[Mapping[str, Any]], engine: str, figures: Sequence[Path],
 ) -> Path:
-    """summary.md (atomically)."""
+    """summary.md (atomically); ``runs``: the invocations that ran cases, from :func:`run_entry`."""
     ok = _ok(records)
     failed = [r for r in records if r["status"] != "ok"]
     held = [r for r in ok if r["metrics"].get("limit_held") is True]
@@ -248,27 +269,26 @@ def write_summary(
     if missed:
         lines += ["", "## Cases that miss [expect]", "", "| case | what |", "|---|---|"]
         lines += [f"| {r['case']} | {'; '.join(r['expect_failures'])} |" for r in missed]
-    lines += ["", "## This run", ""]
-    if report.ran:
-        run_times = report.run_times or []
-        case_times = report.case_times or []
-        per_minute = 60.0 * report.ran / report.elapsed if report.elapsed > 0 else None
+    lines += ["", "## Runs", ""]
+    if runs:
         lines += [
-            f"{report.ran} case(s) run on {report.workers} in {report.elapsed:.1f} s "
-            f"({_fmt(per_minute)} cases per minute); {report.skipped} skipped as already done.",
+            "Each invocation of `wmr-cosim sweep` that ran cases (runs.json). Worker time per case is "
+            "slots × elapsed / cases; beyond the run loop is that minus the mean run loop (worker "
+            "start-up, scenario check, FMU instantiation or reset, metrics, scheduling, results).",
+            "",
+            "| workers | cases run | skipped | failed | elapsed [s] | cases per minute | run loop [s] "
+            "| in worker [s] | worker time per case [s] | beyond the run loop [s] |",
+            "|---|---|---|---|---|---|---|---|---|---|",
         ]
-        if run_times and case_times and report.elapsed > 0:
-            busy = report.elapsed * report.slots / report.ran  # worker time per case, all included
-            lines += [
-                "",
-                f"Per case: run loop {statistics.mean(run_times):.3f} s (mean); in its worker "
-                f"{statistics.mean(case_times):.3f} s (scenario check, metrics, FMU instantiation or "
-                f"reset); {busy:.3f} s of worker time ({report.slots} slot(s) × elapsed / cases), "
-                f"so {busy - statistics.mean(run_times):.3f} s beyond the run loop "
-                "(worker start-up, scheduling, results).",
-            ]
+        for run in runs:
+            lines.append(
+                f"| {run['workers']} | {run['ran']} | {run['skipped']} | {run['failed']} | "
+                f"{_fmt(run['elapsed'])} | {_fmt(run['cases_per_minute'])} | {_fmt(run['mean_run_time'])} | "
+                f"{_fmt(run['mean_case_time'])} | {_fmt(run['worker_time_per_case'])} | "
+                f"{_fmt(run['overhead_per_case'])} |"
+            )
     else:
-        lines.append(f"Nothing run: all {report.skipped} case(s) were already done.")
+        lines.append("No cases were run.")
     if figures:
         lines += ["", "## Figures", "", *(f"![{p.stem}]({p.name})" for p in figures)]
     path = out_dir / SUMMARY_MD

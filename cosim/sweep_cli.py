@@ -20,7 +20,7 @@ from typing import Any
 from cosim.toml_table import ScenarioError
 
 #: What a campaign results folder may hold besides the hidden partial files.
-OWN_ENTRIES = frozenset({"campaign.json", "cases", "cases.csv", "summary.md", "vs_inputs.png",
+OWN_ENTRIES = frozenset({"campaign.json", "runs.json", "cases", "cases.csv", "summary.md", "vs_inputs.png",
                          "tradeoff.png", "worst_cases.png"})
 
 
@@ -89,7 +89,7 @@ def _check_out(out: Path, marker: dict[str, Any]) -> None:
 def sweep(args: argparse.Namespace, run_error: type[Exception]) -> int:
     """The ``sweep`` command; ``run_error`` is the CLI's exception for a failed step before the runs."""
     from cosim.campaign import expand, load_campaign
-    from cosim.campaign_report import collect, write_figures, write_summary, write_table
+    from cosim.campaign_report import collect, run_entry, write_figures, write_summary, write_table
     from cosim.sweep import dask_pool, local_pool, run_cases, write_json
 
     if args.scheduler is not None and args.workers is not None:
@@ -130,10 +130,19 @@ def sweep(args: argparse.Namespace, run_error: type[Exception]) -> int:
     else:
         pool = local_pool(args.workers or default_workers())
         report = run_cases(campaign, cases, args.out, pool, args.engine, fmu_dir, args.retry_failed, log)
+    runs_file = args.out / "runs.json"
+    try:
+        runs = json.loads(runs_file.read_text())
+    except (OSError, ValueError):
+        runs = []
+    runs = runs if isinstance(runs, list) else []
+    if report.ran:
+        runs.append(run_entry(report))
+        write_json(runs_file, runs)
     records = collect(campaign, cases, args.out, args.engine)
     write_table(campaign, records, args.out)
     figures = [] if args.no_figures else write_figures(campaign, records, args.out)
-    summary = write_summary(campaign, records, args.out, report, args.engine, figures)
+    summary = write_summary(campaign, records, args.out, runs, args.engine, figures)
     bad = [r for r in records if r["status"] != "ok" or r.get("expect_failures")]
     if not args.quiet:
         print(f"{campaign.name}: {len(records)} of {len(cases)} case(s) done, {len(bad)} failed or missed "
