@@ -6,7 +6,7 @@ metric (dotted metrics.json paths) and the timings ``case_time`` / ``run_time`` 
 A case without a file (not run yet) is not in the table. Figures (matplotlib, Agg):
 
 * ``vs_inputs.png``: peak commanded torque and the error metric against each varied input;
-* ``tradeoff.png``: the γ metric against peak torque and against the error metric;
+* ``tradeoff.png``: the γ metric against peak torque, time at the limit and the error metric;
 * ``worst_cases.png``: the cases of largest error, and of largest peak torque (then longest
   at the limit: the commanded torque is clipped to the limit, so its peak often ties).
 """
@@ -150,17 +150,18 @@ def write_figures(campaign: Campaign, records: Sequence[Mapping[str, Any]], out_
         fig.savefig(out_dir / VS_INPUTS_PNG)
         written.append(out_dir / VS_INPUTS_PNG)
     if _points(records, campaign.gamma_metric, PEAK, False)[0]:
-        fig = _figure(9.0, 3.8)
-        axes = fig.subplots(1, 2)
+        fig = _figure(12.0, 3.8)
+        axes = fig.subplots(1, 3)
         for ax, metric, label in ((axes[0], PEAK, "peak |τ| commanded [N·m]"),
-                                  (axes[1], campaign.error_metric, campaign.error_metric)):
+                                  (axes[1], LIMITED, "rows at the torque limit"),
+                                  (axes[2], campaign.error_metric, campaign.error_metric)):
             xs, ys = _points(records, campaign.gamma_metric, metric, False)
             ax.plot(xs, ys, "o", markersize=3, alpha=0.7)
             if metric == PEAK and limit is not None:
                 ax.axhline(limit, color="k", linestyle="--", linewidth=0.8)
             ax.set_xlabel(f"γ ({campaign.gamma_metric})", fontsize=8)
             ax.set_ylabel(label, fontsize=8)
-        fig.suptitle(f"{campaign.name}: γ against peak torque and error", fontsize=10)
+        fig.suptitle(f"{campaign.name}: γ against peak torque, time at the limit and error", fontsize=10)
         fig.savefig(out_dir / TRADEOFF_PNG)
         written.append(out_dir / TRADEOFF_PNG)
     worst_error, worst_peak = _worst(records, campaign.error_metric), _worst(records, PEAK)
@@ -272,12 +273,14 @@ def write_summary(
     lines += ["", "## Runs", ""]
     if runs:
         lines += [
-            "Each invocation of `wmr-cosim sweep` that ran cases (runs.json). Worker time per case is "
-            "slots × elapsed / cases; beyond the run loop is that minus the mean run loop (worker "
-            "start-up, scenario check, FMU instantiation or reset, metrics, scheduling, results).",
+            "Each invocation of `wmr-cosim sweep` that ran cases (runs.json). Run: the engine's wall "
+            "time of a case (FMU instantiation or reset and initialisation included); in worker: the "
+            "case in its worker (plus the scenario check and the metrics); worker time per case: "
+            "slots × elapsed / cases; beyond the run: that minus the mean run (worker start-up, "
+            "scheduling, moving and writing results).",
             "",
-            "| workers | cases run | skipped | failed | elapsed [s] | cases per minute | run loop [s] "
-            "| in worker [s] | worker time per case [s] | beyond the run loop [s] |",
+            "| workers | cases run | skipped | failed | elapsed [s] | cases per minute | run [s] "
+            "| in worker [s] | worker time per case [s] | beyond the run [s] |",
             "|---|---|---|---|---|---|---|---|---|---|",
         ]
         for run in runs:
