@@ -44,11 +44,9 @@ class PooledSlave(Slave):
                 return
             except FMICallException:
                 self.close()
-                self._fmu = type(self._fmu)(
-                    guid=self.description.guid, unzipDirectory=self.unzip_dir,
-                    modelIdentifier=self.description.coSimulation.modelIdentifier,  # type: ignore[union-attr]
-                    instanceName=self.name,
-                )
+                counts = (self.instantiations, self.resets)
+                self.__init__(self.path, self.name, self.unzip_dir)  # a new instance, nothing cached
+                self.instantiations, self.resets = counts
         super().instantiate(logging_on)
         self._instantiated = True
         self.instantiations += 1

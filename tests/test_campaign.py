@@ -273,3 +273,36 @@ def test_sweep_on_a_dask_cluster_writes_the_same_cases_table_and_summary(tmp_pat
     assert {"controller.r_c", "plant.m", "peak_tau_commanded", "limit_held"} <= set(header)
     assert {p.name for p in out.glob("*.png")} == {"vs_inputs.png", "tradeoff.png", "worst_cases.png"}
     assert "2 of 2 case(s) done" in capsys.readouterr().out
+
+
+def test_a_pooled_slave_is_reset_between_runs_and_replaced_when_the_reset_fails(built_fmus):  # noqa: F811
+    from fmpy.fmi1 import FMICallException
+
+    from cosim.slave_pool import SlavePool
+
+    pool = SlavePool()
+    slave = pool(built_fmus["WMRPlant"], "plant")
+    assert pool(built_fmus["WMRPlant"], "plant") is slave
+
+    def one_run() -> list[float]:
+        slave.instantiate()
+        slave.setup_experiment(0.0)
+        slave.enter_initialization_mode()
+        slave.set(["x0", "v0"], [1.0, 0.5])
+        slave.exit_initialization_mode()
+        slave.set(["tau1", "tau2"], [1.0, -0.5])
+        assert slave.do_step(0.0, 0.01) == 0
+        values = slave.get(["x", "y", "phi", "v", "omega"])
+        slave.free()
+        return values
+
+    first = one_run()
+    assert one_run() == first and (slave.instantiations, slave.resets) == (1, 1)
+
+    def failing_reset() -> None:
+        raise FMICallException("fmi2Reset", 4)
+
+    slave._fmu.reset = failing_reset  # an instance that cannot be reset is replaced by a new one
+    assert one_run() == first and (slave.instantiations, slave.resets) == (2, 1)
+    pool.close()
+    assert pool.slaves() == []
