@@ -320,7 +320,6 @@ def _validate(
     ``check``: False to apply the overrides only (the scenario returned is then None).
     """
     where = f" in {case}" if case else ""
-    values = ", ".join(f"{p} = {v!r}" for p, (_s, v) in culprits.items())
     try:
         data = apply_overrides(base_data, overrides)
         return data, parse_scenario(data, base) if check else None
@@ -334,9 +333,12 @@ def _validate(
         key = message.split(":", 1)[0]
         culprit = next((p for p in culprits if key == p or key.startswith((f"{p}.", f"{p}["))), None)
         culprit = culprit or next((p for p in culprits if p.startswith(key)), None)
-        label = f"{culprits[culprit][0]}.{culprit}" if culprit else "campaign.base"
+        if culprit is None:
+            label, got = "campaign.base", "the base scenario with the overrides"
+        else:
+            label, got = f"{culprits[culprit][0]}.{culprit}", f"{culprit} = {culprits[culprit][1]!r}"
         raise ScenarioError(
-            f"{campaign}: {label}: expected values that make a valid scenario{where}, got {values} "
+            f"{campaign}: {label}: expected a value that makes a valid scenario{where}, got {got} "
             f"(base {base.name}: {message})"
         ) from None
 
@@ -373,6 +375,7 @@ def expand(campaign: Campaign) -> list[Case]:
             assert campaign.seed is not None or not campaign.draws
             inputs.update({d.path: d.sample(campaign.seed or 0, k) for d in campaign.draws})
             culprits = {p: ("grid" if p in campaign.grid else "random", inputs[p]) for p in campaign.varied}
+            culprits.update({p: ("set", v) for p, v in campaign.fixed.items()})  # matched after the varied
             if any(d.plus for d in campaign.draws):
                 drawn, _scenario = _validate(
                     campaign.path, culprits, campaign.base_data, campaign.base, {**campaign.fixed, **inputs},

@@ -96,8 +96,12 @@ def test_overrides_copy_create_tables_and_refuse_what_cannot_be_followed():
     ("change", "message"),
     [
         (('"controller.r_c" = [0.5, 2.0]', '"controller.r_c" = [0.5, -2.0]'),
-         r"c\.toml: grid\.controller\.r_c: expected values that make a valid scenario in case-00002.*"
-         r"controller\.r_c: expected a positive number, got -2\.0"),
+         r"c\.toml: grid\.controller\.r_c: expected a value that makes a valid scenario in case-00002, "
+         r"got controller\.r_c = -2\.0 \(base paper_fig4\.toml: controller\.r_c: expected a positive "
+         r"number, got -2\.0\)"),
+        (('"controller.model.m" = 80.0', '"controller.model.m" = 0.0'),
+         r"c\.toml: set\.controller\.model\.m: expected a value that makes a valid scenario in case-00000, "
+         r"got controller\.model\.m = 0\.0"),
         (('"controller.r_c" = [0.5, 2.0]', '"controller.rc" = [0.5]'),
          r"c\.toml: grid\.controller\.rc: .*unknown key 'rc'"),
         (('seed = 11', 'seed = -1'), r"c\.toml: campaign\.seed: expected an integer ≥ 0, got -1"),
