@@ -10,6 +10,7 @@ status: 0 when every case succeeded and met the campaign's [expect], 1 when some
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
@@ -112,23 +113,20 @@ def sweep(args: argparse.Namespace, run_error: type[Exception]) -> int:
         except BuildError as exc:
             raise run_error(f"building the FMUs failed: {exc}") from exc
         fmu_dir = args.fmu_dir
-    args.out.mkdir(parents=True, exist_ok=True)
-    write_json(args.out / "campaign.json", marker)
-
     def log(message: str) -> None:
         if not args.quiet:
             print(message, file=sys.stderr)
 
-    if args.scheduler is not None:
-        try:
-            with dask_pool(args.scheduler) as pool:
-                report = run_cases(
-                    campaign, cases, args.out, pool, args.engine, fmu_dir, args.retry_failed, log
-                )
-        except (OSError, TimeoutError, RuntimeError) as exc:
-            raise run_error(f"--scheduler {args.scheduler}: {type(exc).__name__}: {exc}") from exc
-    else:
-        pool = local_pool(args.workers or default_workers())
+    with contextlib.ExitStack() as stack:
+        if args.scheduler is not None:
+            try:  # connected before anything is written
+                pool = stack.enter_context(dask_pool(args.scheduler))
+            except (OSError, RuntimeError) as exc:
+                raise run_error(f"--scheduler {args.scheduler}: {type(exc).__name__}: {exc}") from exc
+        else:
+            pool = local_pool(args.workers or default_workers())
+        args.out.mkdir(parents=True, exist_ok=True)
+        write_json(args.out / "campaign.json", marker)
         report = run_cases(campaign, cases, args.out, pool, args.engine, fmu_dir, args.retry_failed, log)
     runs_file = args.out / "runs.json"
     try:
