@@ -165,6 +165,12 @@ def cmd_export_crosscheck(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from cosim.sweep_cli import sweep
+
+    return sweep(args, RunError)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="wmr-cosim",
@@ -233,6 +239,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="the run to take the CSVs from (default: the paper's)",
     )
     xc.set_defaults(func=cmd_export_crosscheck, quiet=True)
+
+    from cosim.sweep_cli import add_sweep_parser
+
+    add_sweep_parser(sub, cmd_sweep, DEFAULT_FMU_DIR)
     return parser
 
 
