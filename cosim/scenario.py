@@ -24,13 +24,14 @@ from cosim.reference_table import EIGHT_DEFAULTS, ReferenceSpec, read_reference,
 from cosim.signals import SIGNAL_KINDS, Signal, TableSignal, make_signal
 from cosim.toml_table import MULTIPLE_TOL, ScenarioError, Table, describe, is_multiple, read_toml
 from cosim.wiring import EventSpec, FMUSpec, Link, Wiring, fmu_variables, missing_plant_variables
-
-__all__ = [
-    "EIGHT_DEFAULTS", "MULTIPLE_TOL", "ReferenceSpec", "Scenario", "ScenarioError", "load_scenario", "parse_scenario",
-]
 from fmu_controller.config import DFL_GAIN_SETS, DFLConfig, MHHinfConfig
 from fmu_controller.references import KINDS
 from plant_models.parameters import RobotParameters
+
+__all__ = [
+    "EIGHT_DEFAULTS", "MULTIPLE_TOL", "ReferenceSpec", "Scenario", "ScenarioError", "load_scenario",
+    "parse_scenario",
+]
 
 #: The disturbance inputs of the plant, in the order of :meth:`Scenario.disturbance`.
 INPUTS: tuple[str, ...] = ("w1", "w2")
