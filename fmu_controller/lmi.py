@@ -41,20 +41,26 @@ from fmu_controller.linearisation import ErrorModel
 # Clarabel takes LAPACK from scipy.linalg.cython_lapack at its first PSD solve; importing
 # it with this module keeps that (~0.2 s) out of the first sampling instant.
 
-#: Clarabel settings. Tolerances tighter than its defaults, so that the eigenvalue check
-#: with margin δ passes on the returned point. A static regularisation of 1e-7 (default
-#: 1e-8) makes Clarabel certify infeasibility where it otherwise stopped with a numerical
-#: error (measured on the paper's run: 52 of 52 infeasible instances certified, against 20
-#: certified, 24 "almost" and 8 numerical errors), and then iterative refinement of the
-#: KKT solves is not needed (every solution of the paper's run passes the check without it,
-#: and a solve is ~12 % faster).
-CLARABEL_SETTINGS: dict[str, float | int | bool] = {
+#: Clarabel settings, chosen by measurement on the paper's run (every instance solved again
+#: with each candidate, interleaved; `benchmarks/bench_paper.py`):
+#:  - a static regularisation of 1e-7 (default 1e-8) makes Clarabel certify infeasibility
+#:    where it otherwise stopped with a numerical error (52 of 52 infeasible instances
+#:    certified, against 20 certified, 24 "almost" and 8 numerical errors), and then
+#:    iterative refinement of the KKT solves is not needed;
+#:  - the chordal decomposition of (12b) without merging its cliques and without the compact
+#:    form takes 16 interior-point iterations instead of 17 (4.2 ms per solve instead of 4.5);
+#:  - tolerances of 1e-9, tighter than Clarabel's 1e-8 defaults, so that the eigenvalue check
+#:    with margin δ passes on the returned point. (The defaults would save one more iteration,
+#:    3 %, and move the closed loop by up to 1e-5 m against the cvxpy form instead of 2e-6 m.)
+CLARABEL_SETTINGS: dict[str, float | int | bool | str] = {
     "tol_gap_abs": 1e-9,
     "tol_gap_rel": 1e-9,
     "tol_feas": 1e-9,
     "max_iter": 100,
     "static_regularization_constant": 1e-7,
     "iterative_refinement_enable": False,
+    "chordal_decomposition_compact": False,
+    "chordal_decomposition_merge_method": "none",
 }
 
 #: Layout of the decision vector z (27,): the upper triangle of Q row by row, Y row by

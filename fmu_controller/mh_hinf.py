@@ -146,9 +146,9 @@ class MovingHorizonHinf:
         """S2/S3: (31) with ε = 0; if that gives no valid point, with the least feasible ε.
 
         The least feasible ε comes from the least-r problem (r free): ε = r*(1 + margin)/r_c − 1.
-        With ``least_first`` (the last instant needed ε > 0, so ε = 0 is likely infeasible
-        again) the least-r problem is solved first, and (31) with ε = 0 only if r* ≤ r_c:
-        the same decisions with one solve fewer while a disturbance lasts.
+        With ``least_first`` (ε = 0 is likely infeasible) the least-r problem is solved
+        first, and (31) with ε = 0 only if r* ≤ r_c: the same decisions with one solve
+        fewer where ε > 0 is needed.
         Returns (accepted solution or None, its data, ε, every solution computed).
         """
         r_c = self.config.r_c
@@ -188,7 +188,11 @@ class MovingHorizonHinf:
         A = state_matrix(xi_d)
         first = self.P is None
         dissipation = None if first else self.p0 - self.p + float(x_e @ self.P @ x_e)  # (12e)
-        least_first = bool(self.sample_status & Status.RELAXED)
+        # ε = 0 is likely infeasible when the last instant needed ε > 0, or when x_e left the
+        # last ellipsoid x_eᵀ P_{k−1} x_e ≤ r_c (Fig. 5: the ratio exceeds 1 where ε > 0)
+        least_first = bool(self.sample_status & Status.RELAXED) or (
+            not first and float(x_e @ self.P @ x_e) > self.config.r_c
+        )
         accepted, data, eps, solutions = self._solve(A, x_e, u_max, dissipation, least_first)
         if accepted is None and not first:
             # (12e) admits no solution for any ε: restart the recursion without it, as S2 does.

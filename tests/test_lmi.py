@@ -137,8 +137,8 @@ def test_direct_form_and_cvxpy_form_have_the_same_optimum(lmi: HinfLMI, cvx_lmi:
 def test_direct_and_cvxpy_forms_give_the_same_closed_loop() -> None:
     """Results within a stated tolerance when the formulation changes: the optimal Q is not
     unique (the cost sees Q only through x_eᵀQ⁻¹x_e), so the two forms return gains that differ
-    by ~1e-4. Measured on the paper's run: |Δx| ≤ 7.8e-7 m, |Δy| ≤ 2.0e-6 m, |Δφ| ≤ 3.2e-6 rad,
-    |Δτ| ≤ 7.3e-5 N·m over 50 s; asserted with 5× headroom or more, over the first 25 s
+    by ~1e-4. Measured on the paper's run: |Δx| ≤ 4.6e-6 m, |Δy| ≤ 2.0e-6 m, |Δφ| ≤ 9.4e-6 rad,
+    |Δτ| ≤ 1.3e-4 N·m over 50 s; asserted with 2× headroom or more, over the first 25 s
     (transient, disturbance and recovery), with the same status bits at every sampling instant."""
     from cosim.engine import build_objects, run_python
     from cosim.results import COLUMNS
