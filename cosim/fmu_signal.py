@@ -25,13 +25,14 @@ anew from that step's start.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from typing import Any
 
-from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Variability, String
+from pythonfmu import DefaultExperiment, Fmi2Variability
 
 from cosim.manipulators import InputManipulator, event_definition, event_from_definition
 from cosim.signals import signal_definition, signal_from_definition
-from plant_models.fmi_slave import GuardedSlave
+from plant_models.fmi_slave import GuardedSlave, TextCheck
 from plant_models.timing import same_instant
 
 #: The unit written for ``y``: none, since one FMU drives inputs in N or N·m alike.
@@ -46,23 +47,15 @@ class SignalSource(GuardedSlave):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
-        self.texts = {"signals": "[]", "events": "[]"}
         self.manipulator = InputManipulator()
-        for name, what in (
-            ("signals", "JSON list of signal definitions (cosim.signals.signal_definition), summed"),
-            ("events", "JSON list of event definitions (cosim.manipulators.event_definition)"),
-        ):
-            self.parameters.add(name)
-            self.register_variable(
-                String(
-                    name,
-                    causality=Fmi2Causality.parameter,
-                    variability=Fmi2Variability.fixed,
-                    description=what,
-                    getter=lambda name=name: self.texts[name],
-                    setter=lambda text, name=name: self._set_text(name, text),
-                )
-            )
+        self.add_string_parameter(
+            "signals", "[]", "JSON list of signal definitions (cosim.signals.signal_definition), summed",
+            _json_list_of(signal_from_definition),
+        )
+        self.add_string_parameter(
+            "events", "[]", "JSON list of event definitions (cosim.manipulators.event_definition)",
+            _json_list_of(event_from_definition),
+        )
         self.add_output(
             "y",
             lambda: self.value,
@@ -81,24 +74,6 @@ class SignalSource(GuardedSlave):
             "signals": json.dumps([signal_definition(s) for s in signals]),
             "events": json.dumps([event_definition(e) for e in events]),
         }
-
-    def _set_text(self, name: str, text: str) -> None:
-        if self.initialized:
-            self.refuse(f"parameter {name} cannot change after initialisation (variability fixed)")
-            return
-        try:
-            items = json.loads(text)
-            if not isinstance(items, list):
-                raise ValueError("expected a JSON list")
-            parse = signal_from_definition if name == "signals" else event_from_definition
-            parsed = [parse(item) for item in items]
-        except ValueError as exc:  # json.JSONDecodeError is a ValueError
-            self.refuse(f"{name} refused: {exc}")
-            return
-        self.texts[name] = str(text)
-        signals = parsed if name == "signals" else list(self.manipulator.signals)
-        events = parsed if name == "events" else list(self.manipulator.events)
-        self.manipulator = InputManipulator(signals, events)
 
     def setup_experiment(self, start_time: float, *args: Any) -> None:
         super().setup_experiment(start_time, *args)
@@ -121,13 +96,30 @@ class SignalSource(GuardedSlave):
         return {"clock": [self._origin, self._steps, self._h], "held": dict(self.manipulator._held)}
 
     def restore(self, state: Any) -> None:
-        self._set_text_silently()
+        self.invalidate()
         origin, steps, h = state["clock"]
         self._origin, self._steps, self._h = float(origin), int(steps), float(h)
         self.manipulator._held.update({int(k): float(v) for k, v in state["held"].items()})
 
-    def _set_text_silently(self) -> None:
-        """Rebuild the manipulator from the texts (a restored state starts from fresh events)."""
+    def invalidate(self) -> None:
+        """Rebuild the manipulator from the texts (checked when set; fresh events)."""
         signals = [signal_from_definition(d) for d in json.loads(self.texts["signals"])]
         events = [event_from_definition(d) for d in json.loads(self.texts["events"])]
         self.manipulator = InputManipulator(signals, events)
+
+
+def _json_list_of(parse: Callable[[Any], object]) -> TextCheck:
+    """A check of a String parameter: a JSON list whose every item ``parse`` accepts."""
+
+    def check(text: str) -> str | None:
+        try:
+            items = json.loads(text)
+            if not isinstance(items, list):
+                return "expected a JSON list"
+            for item in items:
+                parse(item)
+        except ValueError as exc:  # json.JSONDecodeError is a ValueError
+            return str(exc)
+        return None
+
+    return check
