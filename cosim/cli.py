@@ -155,9 +155,9 @@ def cmd_reference(args: argparse.Namespace) -> int:
 
 
 def cmd_export_crosscheck(args: argparse.Namespace) -> int:
-    from cosim.crosscheck import CrossCheckError, export_crosscheck
+    from cosim.crosscheck import DEFAULT_SCENARIO, CrossCheckError, export_crosscheck
 
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(args.scenario or DEFAULT_SCENARIO)
     try:
         export_crosscheck(scenario, args.out)
     except CrossCheckError as exc:
@@ -228,14 +228,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ref.set_defaults(func=cmd_reference)
 
-    from cosim.crosscheck import DEFAULT_SCENARIO
-
     xc = sub.add_parser(
         "export-crosscheck", help="lay out the controller and robot FMUs by the FMI cross-check rules"
     )
     xc.add_argument("--out", type=Path, required=True, help="the folder that gets fmus/2.0/cs/...")
     xc.add_argument(
-        "--scenario", type=Path, default=DEFAULT_SCENARIO,
+        "--scenario", type=Path, default=None,
         help="the run to take the CSVs from (default: the paper's)",
     )
     xc.set_defaults(func=cmd_export_crosscheck, quiet=True)

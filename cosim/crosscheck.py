@@ -130,7 +130,7 @@ def readme(model: Model, scenario: Scenario, step: float, tool: str, version: st
         f"the outputs it gave there. The FMU's start values are the scenario's parameters.\n\n"
         f"{direct}\n"
         "The FMU runs Python inside its host (pythonfmu): the host must load the shared libpython\n"
-        "of a Python 3.11 whose packages include numpy (and for the controller scipy, cvxpy,\n"
+        "of a Python 3.11 whose packages include numpy (and for the controller scipy and\n"
         "clarabel; resources/requirements.txt lists them). A Python host (fmpy) has it already;\n"
         "another host needs LD_PRELOAD=<libpython3.11.so.1.0> and PYTHONEXECUTABLE=<that python>.\n"
         "See docs/import_guide.md of the project.\n"
@@ -150,13 +150,14 @@ def export_crosscheck(
 
     from cosim.fmu_build import FMUS, BuildError, build_one, content_hash
     from cosim.run import ColumnRecorder
-    from cosim.system import run_fmu
+    from cosim.system import reference_parameters, run_fmu
 
-    plain = not scenario.fmus and scenario.plant.fmu is None and scenario.reference.kind == "eight"
+    eight = "reference" not in reference_parameters(scenario)  # a1 … a3, not a JSON definition
+    plain = not scenario.fmus and scenario.plant.fmu is None and eight
     if not plain or scenario.controller.kind != "mh_hinf":
         raise CrossCheckError(
             f"{scenario.path}: the cross-check exports the project's MH-H∞ controller and robot "
-            "FMUs from a scenario with the eight-shaped reference and no FMUs of its own"
+            "FMUs from a scenario with the eight-shaped reference (not time-scaled) and no FMUs of its own"
         )
     out = Path(out)
     starts = start_values(scenario)

@@ -158,6 +158,9 @@ class Slave:
         """Per variable type among ``names``: (positions in names, call name, C function,
         value references as a C array, C type of the values, Python type of the values)."""
         self._vrs(names)  # a name the FMU lacks: KeyError naming it
+        strings = [n for n in names if self.variables[n].type == "String"]
+        if strings:  # they go through set(), one fmi2SetString
+            raise TypeError(f"{self.name}: {', '.join(strings)}: String variables, not read or written here")
         calls = []
         for call, is_real, ctype, pytype in (
             (real, True, ctypes.c_double, float), (integer, False, ctypes.c_int, int)
@@ -248,7 +251,6 @@ class Slave:
         texts = [(n, v) for n, v in pairs if self.variables[n].type == "String"]
         if texts:
             ns, vs = zip(*texts, strict=True)
-            self._component()
             self._call("fmi2SetString", self._fmu.setString, self._vrs(ns), [str(v) for v in vs])
         numbers = [(n, v) for n, v in pairs if self.variables[n].type != "String"]
         if numbers:
@@ -261,7 +263,8 @@ class Slave:
 
     def do_step(self, t: float, h: float) -> int:
         """fmi2DoStep from t by h [s]; returns the status (0 OK, 1 Warning, 2 Discard, …)."""
-        status = self._do_step(self._component(), t, h, 1)  # noSetFMUStatePriorToCurrentPoint: fmi2True
+        component = self._component()  # before fmi2Instantiate there is no _do_step yet
+        status = self._do_step(component, t, h, 1)  # noSetFMUStatePriorToCurrentPoint: fmi2True
         return int(status)
 
     def free(self) -> None:

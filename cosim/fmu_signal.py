@@ -95,8 +95,7 @@ class SignalSource(GuardedSlave):
     def snapshot(self) -> Any:
         return {"clock": [self._origin, self._steps, self._h], "held": dict(self.manipulator._held)}
 
-    def restore(self, state: Any) -> None:
-        self.invalidate()
+    def restore(self, state: Any) -> None:  # after invalidate(): GuardedSlave rebuilt the manipulator
         origin, steps, h = state["clock"]
         self._origin, self._steps, self._h = float(origin), int(steps), float(h)
         self.manipulator._held.update({int(k): float(v) for k, v in state["held"].items()})

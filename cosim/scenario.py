@@ -23,9 +23,16 @@ from cosim.manipulators import InputManipulator
 from cosim.reference_table import EIGHT_DEFAULTS, ReferenceSpec, read_reference, resolve_reference
 from cosim.signals import SIGNAL_KINDS, Signal, TableSignal, make_signal
 from cosim.toml_table import MULTIPLE_TOL, ScenarioError, Table, describe, is_multiple, read_toml
-from cosim.wiring import EventSpec, FMUSpec, Link, Wiring, fmu_variables, missing_plant_variables
+from cosim.wiring import (
+    PLANT_INTERFACE,
+    EventSpec,
+    FMUSpec,
+    Link,
+    Wiring,
+    fmu_variables,
+    missing_plant_variables,
+)
 from fmu_controller.config import DFL_GAIN_SETS, DFLConfig, MHHinfConfig
-from fmu_controller.references import KINDS
 from plant_models.parameters import RobotParameters
 
 __all__ = [
@@ -35,7 +42,6 @@ __all__ = [
 
 #: The disturbance inputs of the plant, in the order of :meth:`Scenario.disturbance`.
 INPUTS: tuple[str, ...] = ("w1", "w2")
-REFERENCE_KINDS: tuple[str, ...] = tuple(KINDS)
 CONTROLLER_KINDS: tuple[str, ...] = ("mh_hinf", "dfl")
 INITIAL_MODES: tuple[str, ...] = ("error", "absolute")
 DEFAULT_STEP = 0.01  # base communication step [s]
@@ -199,8 +205,9 @@ def _read_plant_fmu(tab: Table) -> tuple[Path | None, dict[str, float]]:
             raise tab.error(key, expected, describe(tab.data[key]))
     own = tab.subtable("parameters")
     values = {}
+    set_by_plant = (*PLANT_FMU_PARAMETERS, *PLANT_INTERFACE["parameter"])  # x0 …: [plant.initial_state]
     for key in list(own.data):
-        if variables.get(key) not in ("parameter", "tunable") or key in PLANT_FMU_PARAMETERS:
+        if variables.get(key) not in ("parameter", "tunable") or key in set_by_plant:
             expected = f"a parameter of {path.name} other than those [plant] sets"
             raise own.error(key, expected, describe(key))
         values[key] = own.number(key)

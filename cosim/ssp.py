@@ -31,7 +31,7 @@ import shutil
 import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from pathlib import Path
 
 from cosim.ecos import SSC_NS, SSD_NS, add_parameter_set, fmu_variable_types
@@ -127,13 +127,16 @@ def source_links(scenario: Scenario) -> list[Link]:
     return [Link(source_component(i, v), SOURCE_OUTPUT, i, v) for i, v in manipulated_inputs(scenario)]
 
 
-def scenario_parameters(scenario: Scenario) -> dict[str, dict[str, float | str]]:
-    """{component: {parameter: value}}: the plant's with ξ(0), the controller's, and each
-    signal source's JSON ``signals`` and ``events``."""
+def scenario_parameters(
+    scenario: Scenario, plant_names: Collection[str] | None = None
+) -> dict[str, dict[str, float | str]]:
+    """{component: {parameter: value}}: the plant's with ξ(0) (of ``plant_names``, the robot
+    FMU's parameters, for a user's robot), the controller's, and each signal source's JSON
+    ``signals`` and ``events``."""
     reference = make_reference(scenario.reference, scenario.controller.model)
     xi0 = initial_state(scenario, reference)
     params: dict[str, dict[str, float | str]] = {
-        "plant": dict(plant_parameters(scenario, xi0)),
+        "plant": dict(plant_parameters(scenario, xi0, plant_names)),
         "controller": dict(controller_parameters(scenario)),
     }
     for instance, variable in manipulated_inputs(scenario):
@@ -190,7 +193,8 @@ def system_structure(scenario: Scenario, sources: Mapping[str, Path]) -> ET.Elem
     links = [*scenario.links, *source_links(scenario)]
     causalities = {name: fmu_variables_of(path) for name, path in sources.items()}
     connectors = connectors_of(links, causalities)
-    parameters = scenario_parameters(scenario)
+    plant_names = [n for n, kind in causalities["plant"].items() if kind in ("parameter", "tunable")]
+    parameters = scenario_parameters(scenario, plant_names)
     root = ET.Element(_ssd("SystemStructureDescription"), {"name": scenario.name, "version": "1.0"})
     system = ET.SubElement(root, _ssd("System"), {"name": scenario.name})
     elements = ET.SubElement(system, _ssd("Elements"))

@@ -242,8 +242,8 @@ def _submit_all(
         try:
             while queue or running:
                 while queue and len(running) < pool.in_flight:
-                    task = queue.popleft()
-                    running[executor.submit(run_case, task)] = task
+                    future = executor.submit(run_case, queue[0])  # raises if the pool broke:
+                    running[future] = queue.popleft()  # the task stays queued, not lost
                 finished, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)
                 for future in finished:
                     task = running[future]

@@ -14,7 +14,7 @@ computed from the scenario's ``[reference]`` as the Python engine does.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -43,8 +43,12 @@ def plant_fmu(scenario: Scenario, fmu_dir: Path) -> Path:
     return scenario.plant.fmu or fmu_dir / f"{FMU_NAMES['plant']}.fmu"
 
 
-def plant_parameters(scenario: Scenario, xi0: Sequence[float]) -> dict[str, float]:
-    """WMRPlant's parameters for the scenario's robot and initial state ξ(0)."""
+def plant_parameters(
+    scenario: Scenario, xi0: Sequence[float], names: Collection[str] | None = None
+) -> dict[str, float]:
+    """The robot FMU's parameters for the scenario's robot and initial state ξ(0): WMRPlant's;
+    for a user's robot FMU (``[plant] fmu``, whose parameters are ``names``) those of them it
+    has, and its own ``[plant.parameters]`` (the scenario's are checked on load)."""
     r = scenario.plant.robot
     params = {
         "m": r.m,
@@ -55,6 +59,9 @@ def plant_parameters(scenario: Scenario, xi0: Sequence[float]) -> dict[str, floa
         "integration_step": scenario.plant.integration_step,
     }
     params.update({f"{name}0": float(x) for name, x in zip(STATE_NAMES, xi0, strict=True)})
+    if scenario.plant.fmu is not None and names is not None:
+        params = {k: v for k, v in params.items() if k in names}
+        params.update(scenario.plant.fmu_parameters)
     return params
 
 
@@ -122,10 +129,7 @@ def build_execution(
     reference = make_reference(scenario.reference, scenario.controller.model)
     plant = make_slave(plant_fmu(scenario, fmu_dir), "plant")
     controller = make_slave(fmu_dir / f"{FMU_NAMES[scenario.controller.kind]}.fmu", "controller")
-    robot = plant_parameters(scenario, initial_state(scenario, reference))
-    if scenario.plant.fmu is not None:  # the user's robot: the parameters it has (the scenario's
-        robot = {k: v for k, v in robot.items() if k in plant.names("parameter")}  # are checked on load)
-        robot.update(scenario.plant.fmu_parameters)
+    robot = plant_parameters(scenario, initial_state(scenario, reference), plant.names("parameter"))
     members = {
         "plant": Member(plant, 1, robot),
         "controller": Member(

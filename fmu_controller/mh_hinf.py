@@ -187,11 +187,12 @@ class MovingHorizonHinf:
         u_max = np.maximum(u_max, U_MAX_FLOOR)
         A = state_matrix(xi_d)
         first = self.P is None
-        dissipation = None if first else self.p0 - self.p + float(x_e @ self.P @ x_e)  # (12e)
+        v_prev = None if self.P is None else float(x_e @ self.P @ x_e)  # x_eᵀ P_{k−1} x_e
+        dissipation = None if v_prev is None else self.p0 - self.p + v_prev  # (12e)
         # ε = 0 is likely infeasible when the last instant needed ε > 0, or when x_e left the
         # last ellipsoid x_eᵀ P_{k−1} x_e ≤ r_c (Fig. 5: the ratio exceeds 1 where ε > 0)
         least_first = bool(self.sample_status & Status.RELAXED) or (
-            not first and float(x_e @ self.P @ x_e) > self.config.r_c
+            v_prev is not None and v_prev > self.config.r_c
         )
         accepted, data, eps, solutions = self._solve(A, x_e, u_max, dissipation, least_first)
         if accepted is None and not first:
@@ -207,7 +208,7 @@ class MovingHorizonHinf:
             if first:  # S2: P_0 = Q_0⁻¹, p_0 = x_eᵀ P_0 x_e
                 self.p0 = self.p = float(x_e @ Q_inv @ x_e)
             else:  # S4, eq. (14)
-                self.p = self.p - (float(x_e @ self.P @ x_e) - float(x_e @ Q_inv @ x_e))
+                self.p = self.p - (v_prev - float(x_e @ Q_inv @ x_e))  # type: ignore[operator]
             self.P = Q_inv
             self.gamma = math.sqrt(accepted.g)
             self.eps = eps

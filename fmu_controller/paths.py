@@ -271,6 +271,3 @@ class WaypointReference(PiecewiseReference):
             coef = np.concatenate((coef, _line(pts[-1], spline(self.times[-1], 1))[None]), axis=0)
         super().__init__(robot, PiecewisePolynomial(starts, self.times[-1], coef, closed))
 
-    @property
-    def duration(self) -> float:
-        return float(self.times[-1])

@@ -70,6 +70,8 @@ def build_reference(definition: Mapping[str, Any], robot: RobotParameters) -> Fl
     scale = definition.get("time_scale")
     if scale is None:
         return reference
+    if not isinstance(scale, Mapping):
+        raise ValueError(f"time_scale must be an object with factor (and knots, rates), not {scale!r}")
     factor = float(scale.get("factor", 1.0))
     profile = profile_from(scale["knots"], scale["rates"]) if "knots" in scale else None
     return scaled(reference, factor, profile)

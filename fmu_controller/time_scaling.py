@@ -93,10 +93,6 @@ class TimeMap:
             dd_rho = np.where(beyond, 0.0, dd_rho)
         return sigma, rho / c, d_rho / c**2, dd_rho / c**3
 
-    def rates(self, tau: np.ndarray) -> np.ndarray:
-        """g'(τ) ((n,) array): the pace relative to the base reference [-]."""
-        return self(tau)[1]
-
 
 class TimeScaledReference(FlatReference):
     """The base reference travelled with the time map g: p̃(τ) = p(g(τ)).

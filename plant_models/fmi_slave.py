@@ -235,7 +235,10 @@ class GuardedSlave(Fmi2Slave):
             return
         if self.texts[name] == value:
             return
-        problem = check(value)
+        try:
+            problem = check(value)
+        except Exception as exc:  # a check that raises is a refusal, never an exception into the host
+            problem = f"{type(exc).__name__}: {exc}"
         if problem is not None:
             self.refuse(f"{name} refused: {problem}")
             return

@@ -324,6 +324,7 @@ def test_controller_fmu_takes_a_reference_definition_and_refuses_a_bad_one(
             "point 1 equal to",
         ),
         ("not json", "not JSON"),
+        (to_json({"kind": "eight"})[:-1] + ', "time_scale": 2}', "time_scale must be an object"),
     ]
     for text, refusal in cases:
         slave = Slave(built_fmus["DFLController"], "c")

@@ -91,6 +91,8 @@ def test_the_example_runs_and_is_the_users_robot(example: Path, fmu_dir: Path, t
          "plant.parameters.friction"),
         ("[plant.initial_state]", "[plant.parameters]\nm = 90.0\n\n[plant.initial_state]",
          "plant.parameters.m"),
+        ("[plant.initial_state]", "[plant.parameters]\nx0 = 5.0\n\n[plant.initial_state]",
+         "plant.parameters.x0"),  # the initial state is [plant.initial_state]'s, not overridden
     ],
 )
 def test_a_bad_robot_fmu_is_refused_naming_the_key(example: Path, old: str, new: str, key: str) -> None:
@@ -112,3 +114,25 @@ def test_the_python_engine_refuses_a_robot_fmu(example: Path) -> None:
     scenario = replace(load_scenario(example), stop_time=1.0)
     with pytest.raises(ValueError, match="its robot is an FMU: use --engine fmu"):
         run_python(scenario)
+
+
+def test_the_ssp_export_gives_the_users_robot_its_own_parameters(
+    example: Path, fmu_dir: Path, tmp_path: Path
+) -> None:
+    """The exported SSD sets only parameters the user's robot FMU has (WMRPlant's
+    integration_step it lacks), with ξ(0), and the [plant.parameters] values."""
+    from cosim.ecos import SSV_NS
+    from cosim.ssp import export_ssp
+    from cosim.wiring import fmu_variables_of
+    from tests.test_ssp import read_ssd
+
+    path = variant(example, "friction", "[plant.initial_state]",
+                   "[plant.parameters]\nc_v = 1.5\n\n[plant.initial_state]")
+    scenario = load_scenario(path)
+    archive = export_ssp(scenario, fmu_dir, tmp_path / "user.ssp")
+    components = [c for c in read_ssd(archive).iter() if c.tag.endswith("Component")]
+    plant = next(c for c in components if c.get("name") == "plant")
+    values = {p.get("name"): float(next(iter(p)).get("value")) for p in plant.iter(f"{{{SSV_NS}}}Parameter")}
+    own = {n for n, kind in fmu_variables_of(scenario.plant.fmu).items() if kind in ("parameter", "tunable")}
+    assert set(values) <= own and "integration_step" not in values
+    assert values["c_v"] == 1.5 and {"x0", "y0", "phi0", "v0", "omega0"} <= set(values)
