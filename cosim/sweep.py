@@ -180,9 +180,10 @@ def dask_pool(address: str) -> Iterator[Pool]:
 
 # -- case files --------------------------------------------------------------------------------------
 def identity(campaign: Campaign, case: Case, engine: str) -> dict[str, Any]:
-    """What a stored case must match to be skipped, JSON-normalised."""
+    """What a stored case must match to be skipped, JSON-normalised: its inputs and the
+    campaign's [expect] (a case's verdict is stored with it, so new bounds mean a new run)."""
     raw = {"base": str(campaign.base), "base_digest": campaign.base_digest, "engine": engine,
-           "overrides": case.overrides}
+           "overrides": case.overrides, "expect": [repr(e) for e in campaign.expectations]}
     return json.loads(json.dumps(json_ready(raw)))
 
 
