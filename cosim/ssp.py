@@ -139,10 +139,9 @@ def scenario_parameters(
         "plant": dict(plant_parameters(scenario, xi0, plant_names)),
         "controller": dict(controller_parameters(scenario)),
     }
-    for instance, variable in manipulated_inputs(scenario):
-        signals = [d.signal for d in scenario.disturbances if (d.instance, d.input) == (instance, variable)]
-        events = [e.event for e in scenario.events if (e.instance, e.variable) == (instance, variable)]
-        params[source_component(instance, variable)] = dict(SignalSource.encode(signals, events))
+    for (instance, variable), manipulator in sorted(scenario.manipulators().items()):
+        encoded = SignalSource.encode(list(manipulator.signals), list(manipulator.events))
+        params[source_component(instance, variable)] = dict(encoded)
     return params
 
 
