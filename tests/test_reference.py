@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from fmu_controller.reference import EightReference, wrap_angle
+from fmu_controller.reference import EightReference, FlatReference, wrap_angle
 from plant_models import RobotParameters, dynamics
 
 ROBOT = RobotParameters()
@@ -64,18 +64,23 @@ def test_paper_reference_is_within_the_torque_limit(eight: EightReference) -> No
     assert np.abs(u_d).max() < ROBOT.tau_max  # Section IV: a1, a2, a3 chosen so that u_d respects (2)
 
 
-def test_open_loop_u_d_reproduces_xi_d(eight: EightReference) -> None:
-    """u_d(t) fed to the model (1) from ξ_d(0) stays on ξ_d over the 50 s path."""
+def assert_open_loop_follows(reference: FlatReference, horizon: float) -> None:
+    """u_d(t) fed to the model (1) from ξ_d(0) stays on ξ_d within 1e-5 over [0, horizon] s."""
 
     def rhs(t: float, xi: np.ndarray) -> np.ndarray:
-        return dynamics(xi, eight.at(t)[1], np.zeros(2), ROBOT)
+        return dynamics(xi, reference.at(t)[1], np.zeros(2), ROBOT)
 
-    t_eval = np.linspace(0.0, 50.0, 501)
-    sol = solve_ivp(rhs, (0.0, 50.0), eight.at(0.0)[0], t_eval=t_eval, rtol=1e-10, atol=1e-12)
-    ref = eight.sample(t_eval).xi_d
-    assert np.max(np.hypot(sol.y[0] - ref[:, 0], sol.y[1] - ref[:, 1])) < 1e-5
-    assert np.max(np.abs(wrap_angle(sol.y[2] - ref[:, 2]))) < 1e-5
-    assert np.max(np.abs(sol.y[3:] - ref[:, 3:].T)) < 1e-5
+    t_eval = np.linspace(0.0, horizon, round(10 * horizon) + 1)
+    sol = solve_ivp(rhs, (0.0, horizon), reference.at(0.0)[0], t_eval=t_eval, rtol=1e-10, atol=1e-12)
+    xi_d = reference.sample(t_eval).xi_d
+    assert np.max(np.hypot(sol.y[0] - xi_d[:, 0], sol.y[1] - xi_d[:, 1])) < 1e-5
+    assert np.max(np.abs(wrap_angle(sol.y[2] - xi_d[:, 2]))) < 1e-5
+    assert np.max(np.abs(sol.y[3:] - xi_d[:, 3:].T)) < 1e-5
+
+
+def test_open_loop_u_d_reproduces_xi_d(eight: EightReference) -> None:
+    """u_d(t) fed to the model (1) from ξ_d(0) stays on ξ_d over the 50 s path."""
+    assert_open_loop_follows(eight, 50.0)
 
 
 def test_invalid_parameters_and_times_are_refused() -> None:

@@ -11,16 +11,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
 
 from cosim.scenario import ScenarioError, load_scenario
 from fmu_controller.feasibility import FeasibilityLimits, along_path_profile, check, scale_uniformly
 from fmu_controller.paths import CircleReference, PolylineReference, WaypointReference
-from fmu_controller.reference import EightReference, FlatReference, wrap_angle
+from fmu_controller.reference import EightReference, FlatReference
 from fmu_controller.references import build_reference, from_json, to_json
 from fmu_controller.time_scaling import scaled
-from plant_models import RobotParameters, dynamics
+from plant_models import RobotParameters
 from tests.fmu_support import built_fmus  # noqa: F401 - the session fixture
+from tests.test_reference import assert_open_loop_follows
 
 ROBOT = RobotParameters()
 ROOT = Path(__file__).resolve().parent.parent
@@ -82,17 +82,7 @@ def test_state_and_input_match_finite_differences(name: str) -> None:
 @pytest.mark.parametrize("name", KINDS)
 def test_open_loop_u_d_reproduces_xi_d(name: str) -> None:
     """u_d(t) fed to the model (1) from ξ_d(0) stays on ξ_d (across the joins of the pieces)."""
-    ref = REFERENCES[name]
-
-    def rhs(t: float, xi: np.ndarray) -> np.ndarray:
-        return dynamics(xi, ref.at(t)[1], np.zeros(2), ROBOT)
-
-    t_eval = np.linspace(0.0, 25.0, 251)
-    sol = solve_ivp(rhs, (0.0, 25.0), ref.at(0.0)[0], t_eval=t_eval, rtol=1e-10, atol=1e-12)
-    xi_d = ref.sample(t_eval).xi_d
-    assert np.max(np.hypot(sol.y[0] - xi_d[:, 0], sol.y[1] - xi_d[:, 1])) < 1e-5
-    assert np.max(np.abs(wrap_angle(sol.y[2] - xi_d[:, 2]))) < 1e-5
-    assert np.max(np.abs(sol.y[3:] - xi_d[:, 3:].T)) < 1e-5
+    assert_open_loop_follows(REFERENCES[name], 25.0)
 
 
 @pytest.mark.parametrize("name", ["polyline_open", "polyline_closed", "waypoints_open", "waypoints_closed"])
