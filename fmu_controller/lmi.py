@@ -11,19 +11,20 @@ one sampling instant t_k (A_k, x_e(t_k), u_jk,max of (13), and P_{k−1}, p_{k�
     (12e)  [[p0 − p_{k−1} + x_eᵀ P_{k−1} x_e, x_eᵀ], [x_e, Q]] ⪰ 0      (not at k = 0)
 
 Strict inequalities hold with a margin δ: (12b) ⪯ −δ I (Q ≻ 0 follows, see
-:class:`_ConicForm`). Besides (31) with r
-bounded there is the "least r" problem (r free, minimise r), which gives the least
-feasible ε directly.
+:class:`_SolverForm`). Besides (31) with r bounded there is the "least r" problem (r free,
+minimise r), which gives the least feasible ε directly.
 
-The inequalities are written once, in :func:`lmi_matrices`. The conic data Clarabel
-solves are derived from that function when the problem is built: every matrix is affine
-in the decision variables, and its linear part is affine in A_k alone, so evaluating it at
-unit points gives a fixed sparsity pattern and a (nnz, 25) map from A_k to the values of
-the constraint matrix. A solve then costs one matrix-vector product, one evaluation of
-:func:`lmi_matrices` for the constant terms, and the solver. Every solution is checked
-against the same function by eigenvalues (:meth:`HinfLMI.check_solution`) before it is
-used. ``fmu_controller.lmi_cvxpy`` states the same problem with cvxpy, as an independent
-cross-check and for the benchmark.
+The inequalities are written once, in :func:`lmi_matrices`. The solver's form
+(:class:`_SolverForm`: equivalent, smaller, with (12b) split along its sparsity) is built
+from that function, and the conic data Clarabel solves are derived from it when the problem
+is built: every matrix is affine in the decision variables, and its linear part is affine
+in A_k alone, so evaluating it at unit points gives a fixed sparsity pattern and a
+(nnz, 25) map from A_k to the values of the constraint matrix; the constant terms are
+affine in (x_e, u_max², r_max, dissipation). A solve then costs two matrix-vector
+products, an update of a Clarabel solver kept from the last instant, and its iterations.
+Every solution is checked against :func:`lmi_matrices` by eigenvalues
+(:meth:`HinfLMI.check_solution`) before it is used. ``fmu_controller.lmi_cvxpy`` states
+the full problem with cvxpy, as an independent cross-check and for the benchmark.
 """
 
 from __future__ import annotations
@@ -41,17 +42,17 @@ from fmu_controller.linearisation import ErrorModel
 # Clarabel takes LAPACK from scipy.linalg.cython_lapack at its first PSD solve; importing
 # it with this module keeps that (~0.2 s) out of the first sampling instant.
 
-#: Clarabel settings, chosen by measurement on the paper's run (every instance solved again
-#: with each candidate, interleaved; `benchmarks/bench_paper.py`):
+#: Clarabel settings shared by the controller and the cvxpy cross-check, chosen by
+#: measurement on the paper's run (every instance solved again with each candidate,
+#: interleaved; `benchmarks/bench_paper.py`):
 #:  - a static regularisation of 1e-7 (default 1e-8) makes Clarabel certify infeasibility
-#:    where it otherwise stopped with a numerical error (52 of 52 infeasible instances
-#:    certified, against 20 certified, 24 "almost" and 8 numerical errors), and then
-#:    iterative refinement of the KKT solves is not needed;
-#:  - the chordal decomposition of (12b) without merging its cliques and without the compact
-#:    form takes 16 interior-point iterations instead of 17 (4.2 ms per solve instead of 4.5);
+#:    where it otherwise stopped with a numerical error, and then iterative refinement of
+#:    the KKT solves is not needed;
+#:  - for the cvxpy form, the chordal decomposition of (12b) without merging its cliques and
+#:    without the compact form takes 16 interior-point iterations instead of 17 (the
+#:    controller's own form turns decomposition off, see :data:`_REUSE_SETTINGS`);
 #:  - tolerances of 1e-9, tighter than Clarabel's 1e-8 defaults, so that the eigenvalue check
-#:    with margin δ passes on the returned point. (The defaults would save one more iteration,
-#:    3 %, and move the closed loop by up to 1e-5 m against the cvxpy form instead of 2e-6 m.)
+#:    with margin δ passes on the returned point.
 CLARABEL_SETTINGS: dict[str, float | int | bool | str] = {
     "tol_gap_abs": 1e-9,
     "tol_gap_rel": 1e-9,
@@ -196,49 +197,109 @@ class _CscMatrix:
         self.has_canonical_format = True  # sorted row indices, no duplicates
 
 
-#: The PSD blocks of the solver's form, in Clarabel's order, and their sizes.
-_PSD_BLOCKS = (("12b", 12), ("31a", 6), ("12d_1", 6), ("12d_2", 6))
-_SVEC = {name: _svec_indices(n) for name, n in _PSD_BLOCKS}
+def _w_components(B1: np.ndarray) -> list[tuple[list[int], list[int]]]:
+    """The disturbance channels of B1 (5, n_w) grouped into independent parts: (state rows,
+    channels) of each connected component of the graph "channel i acts on state j". With
+    B1 of (8) these are ([3], [0]) and ([4], [1])."""
+    parts: list[tuple[list[int], list[int]]] = []
+    for i in range(B1.shape[1]):
+        rows, cols = {int(j) for j in np.flatnonzero(B1[:, i])}, {i}
+        for part in [p for p in parts if rows & set(p[0])]:
+            parts.remove(part)
+            rows |= set(part[0])
+            cols |= set(part[1])
+        parts.append((sorted(rows), sorted(cols)))
+    return parts
 
 
-def _psd_stack(lmi: HinfLMI, data: LMIData, z: np.ndarray) -> np.ndarray:
-    """The svec of each PSD block of the solver's form at z, margins applied, (141,)."""
-    Q, Y, g, r = unpack(z)
-    mats = lmi_matrices(lmi.model, lmi.r_c, data, Q, Y, g, r)
-    mats["12b"] = -mats["12b"] - lmi.margin * np.eye(12)  # (12b) ⪯ −δ I
-    return np.concatenate([mats[name][_SVEC[name][0], _SVEC[name][1]] * _SVEC[name][2]
-                           for name, _ in _PSD_BLOCKS])
+class _SolverForm:
+    """How the inequalities of :func:`lmi_matrices` become the cones of the solver's form.
 
+    The form is smaller than (31) and equivalent to it:
+      - Q ≻ 0 is implied by (12b) and (12d): if Q v = 0 then Y v = 0 by (12d), and
+        vᵀ(12b)v < 0 would need |B1ᵀ v|²/g < 0. It is not passed to the solver.
+      - (12e) is, given (31a), x_eᵀ Q⁻¹ x_e ≤ dissipation; (31a) is x_eᵀ Q⁻¹ x_e ≤ r, and
+        r is minimised, so (12e) becomes the scalar row r ≤ dissipation.
+      - (12b) ⪯ −δ I is split along its sparsity. With N = −(12b) − δ I, ordered as the
+        states x (5), the disturbance channels w (2) and the outputs z (5), N_wz = 0 and
+        N_ww = (g − δ) I, and B1 couples each channel to one state. So N ⪰ 0 if and only if,
+        for some T_c, each part c of B1 (:func:`_w_components`) has
+        [[T_c, −B1_c], [−B1_cᵀ, (g − δ) I]] ⪰ 0 and the x-z block of N with T_c taken from
+        its x-x corner is ⪰ 0 (the sum of the embedded blocks is N; conversely
+        T_c = B1_c B1_cᵀ/(g − δ), the Schur complement). For (8) that is two 2×2 blocks
+        and one 10×10 instead of a 12×12, with two more variables a3, a4 (the T_c), and
+        no chordal decomposition left for the solver to do.
+    The check still tests every inequality of :func:`lmi_matrices`.
 
-def _psd_linear_map(lmi: HinfLMI) -> tuple[np.ndarray, list[np.ndarray]]:
-    """∂s/∂z of the PSD blocks as L0 + Σ_p A_k[p] L_p: (L0, [L_p]), each (141, 27).
-
-    Found by evaluating :func:`lmi_matrices` at unit points: s is affine in z, and its
-    linear part is affine in A_k (the term A Q + Q Aᵀ of (12b)).
+    The solver's decision vector is z (27,) of :func:`unpack` followed by the entries of
+    the T_c (upper triangles).
     """
 
-    def linear_part(A: np.ndarray) -> np.ndarray:
-        data = LMIData(A, np.zeros(5), np.zeros(2), None, None)
-        s0 = _psd_stack(lmi, data, np.zeros(N_VARS))
-        return np.stack([_psd_stack(lmi, data, np.eye(N_VARS)[k]) - s0 for k in range(N_VARS)], axis=1)
+    def __init__(self, B1: np.ndarray) -> None:
+        self.parts = []  # (state rows, indices in N of the block), per part of B1
+        for rows, channels in _w_components(B1):
+            self.parts.append((rows, rows + [5 + i for i in channels]))
+        self.n_vars = N_VARS + sum(len(rows) * (len(rows) + 1) // 2 for rows, _ in self.parts)
+        self.sizes = [len(idx) for _, idx in self.parts] + [10, 6, 6, 6]
+        self.svec = {n: _svec_indices(n) for n in set(self.sizes)}
 
-    L0 = linear_part(np.zeros((5, 5)))
-    return L0, [linear_part(np.eye(25)[p].reshape(5, 5)) - L0 for p in range(25)]
+    def psd_stack(self, lmi: HinfLMI, data: LMIData, z: np.ndarray) -> np.ndarray:
+        """The svec of each PSD block of the solver's form at z (n_vars,), margins applied."""
+        Q, Y, g, r = unpack(z)
+        mats = lmi_matrices(lmi.model, lmi.r_c, data, Q, Y, g, r)
+        N = -mats["12b"] - lmi.margin * np.eye(12)  # (12b) ⪯ −δ I  ⟺  N ⪰ 0
+        xz = N[_XZ][:, _XZ]
+        blocks = []
+        offset = N_VARS
+        for rows, idx in self.parts:
+            n = len(rows)
+            T = np.zeros((n, n))
+            T[np.triu_indices(n)] = z[offset:offset + n * (n + 1) // 2]
+            T = T + np.triu(T, 1).T
+            offset += n * (n + 1) // 2
+            block = N[idx][:, idx]
+            block[:n, :n] = T
+            xz[np.ix_(rows, rows)] -= T
+            blocks.append(block)
+        blocks += [xz, mats["31a"], mats["12d_1"], mats["12d_2"]]
+        parts = []
+        for M in blocks:
+            i, j, scale = self.svec[M.shape[0]]
+            parts.append(M[i, j] * scale)
+        return np.concatenate(parts)
+
+    def linear_map(self, lmi: HinfLMI) -> tuple[np.ndarray, list[np.ndarray]]:
+        """∂s/∂z of the PSD blocks as L0 + Σ_p A_k[p] L_p: (L0, [L_p]), each (m_psd, n_vars).
+
+        Found by evaluating :meth:`psd_stack` at unit points: s is affine in z, and its
+        linear part is affine in A_k (the term A Q + Q Aᵀ of (12b)).
+        """
+        unit = np.eye(self.n_vars)
+
+        def linear_part(A: np.ndarray) -> np.ndarray:
+            data = LMIData(A, np.zeros(5), np.zeros(2), None, None)
+            s0 = self.psd_stack(lmi, data, unit[0] * 0.0)
+            return np.stack([self.psd_stack(lmi, data, unit[k]) - s0 for k in range(self.n_vars)], axis=1)
+
+        L0 = linear_part(np.zeros((5, 5)))
+        return L0, [linear_part(np.eye(25)[p].reshape(5, 5)) - L0 for p in range(25)]
+
+
+#: Indices in (12b) of the states and the outputs (the x-z block).
+_XZ = np.r_[0:5, 7:12]
 
 
 class _ConicForm:
     """One of the four problems as Clarabel data: s = b − A z ∈ K, minimise cᵀz.
 
-    The solver's form of (31) is smaller than :func:`lmi_matrices` and equivalent to it:
-      - Q ≻ 0 is implied by (12b) and (12d): if Q v = 0 then Y v = 0 by (12d), and
-        vᵀ(12b)v < 0 would need |B1ᵀ v|²/g < 0. It is not passed to the solver.
-      - (12e) is, given (31a), x_eᵀ Q⁻¹ x_e ≤ dissipation; (31a) is x_eᵀ Q⁻¹ x_e ≤ r, and
-        r is minimised, so (12e) becomes the scalar row r ≤ dissipation.
-    The check still tests every inequality of :func:`lmi_matrices`.
+    K = [r_max − r ≥ 0 (bounded)] × [dissipation − r ≥ 0 (12e)] × the PSD blocks of
+    :class:`_SolverForm`. The constraint matrix has a fixed sparsity pattern; its values are
+    −(L0 + T vec(A_k)) with T (nnz, 25). The vector b is affine in (x_e, u_max², r_max,
+    dissipation) and does not depend on A_k: b = b0 + J p.
 
-    K = [r_max − r ≥ 0 (bounded)] × [dissipation − r ≥ 0 (12e)] × PSD(12) × PSD(6)³.
-    The constraint matrix has a fixed sparsity pattern; its values are
-    −(L0 + T vec(A_k)) with T (nnz, 25).
+    The Clarabel solver is made at the first solve and updated with the new A and b at the
+    next ones, which skips its set-up. With the settings of :data:`_REUSE_SETTINGS` an
+    updated solver returns bitwise what a new one would.
     """
 
     def __init__(
@@ -246,31 +307,49 @@ class _ConicForm:
     ) -> None:
         self.lmi = lmi
         self.bounded, self.with_12e = bounded, with_12e
+        self.n_vars = n = lmi.form.n_vars
         n_rows = int(bounded) + int(with_12e)
         self.cones = ([clarabel.NonnegativeConeT(n_rows)] if n_rows else []) + [
-            clarabel.PSDTriangleConeT(n) for _, n in _PSD_BLOCKS
+            clarabel.PSDTriangleConeT(size) for size in lmi.form.sizes
         ]
-        self.c = np.zeros(N_VARS)
+        self.c = np.zeros(n)
         if bounded:
             self.c[IDX_R], self.c[IDX_G] = lmi.q1, lmi.q2
         else:
             self.c[IDX_R], self.c[IDX_G] = 1.0, 1e-6  # least r: the least feasible ε
-        scalar = np.zeros((n_rows, N_VARS))
+        scalar = np.zeros((n_rows, n))
         scalar[:, IDX_R] = -1.0  # r_max − r and dissipation − r
         psd_L0, psd_Lp = psd_map
         L0 = np.vstack([scalar, psd_L0])
         Lp = [np.vstack([np.zeros_like(scalar), L]) for L in psd_Lp]
         mask = (L0 != 0) | np.any(np.stack(Lp) != 0, axis=0)
         z_col, s_row = np.nonzero(mask.T)  # stored entries in column-major (CSC) order
-        self.indptr = np.searchsorted(z_col, np.arange(N_VARS + 1)).astype(np.int64)
+        self.indptr = np.searchsorted(z_col, np.arange(n + 1)).astype(np.int64)
         self.indices = s_row.astype(np.int64)
         self.L0 = L0[s_row, z_col]
         self.T = np.stack([L[s_row, z_col] for L in Lp], axis=1)  # (nnz, 25)
         self.m = L0.shape[0]
+        # b = b0 + J p, p = (x_e, u_max², r_max, dissipation), from _stack at unit data
+        zero = np.zeros(n)
+        base = LMIData(np.zeros((5, 5)), np.zeros(5), np.zeros(2), 0.0 if with_12e else None,
+                       0.0 if bounded else None)
+        self.b0 = self._stack(base, zero)
+        unit = np.eye(9)
+        self.J = np.stack([self._stack(self._data(base, unit[k]), zero) - self.b0 for k in range(9)], axis=1)
+        self._P = _CscMatrix((n, n), np.zeros(0), np.zeros(0, np.int64), np.zeros(n + 1, np.int64))  # P = 0
+        self._solver: clarabel.DefaultSolver | None = None
+
+    def _data(self, base: LMIData, p: np.ndarray) -> LMIData:
+        """LMIData with (x_e, u_max², r_max, dissipation) = p (9,)."""
+        return LMIData(base.A, p[:5], np.sqrt(p[5:7]), p[8] if self.with_12e else None,
+                       p[7] if self.bounded else None)
 
     def constant(self, data: LMIData) -> np.ndarray:
         """s at z = 0: the vector b, (m,)."""
-        return self._stack(data, np.zeros(N_VARS))
+        u = np.asarray(data.u_max, dtype=float)
+        p = np.concatenate([np.asarray(data.x_e, dtype=float), u * u,
+                            [data.r_max or 0.0, data.dissipation or 0.0]])
+        return self.b0 + self.J @ p
 
     def _stack(self, data: LMIData, z: np.ndarray) -> np.ndarray:
         """s(z), (m,): the scalar rows, then the PSD blocks."""
@@ -278,12 +357,43 @@ class _ConicForm:
         rows = [data.r_max - r] if self.bounded else []  # r ≤ r_c (1 + ε)
         if self.with_12e:
             rows.append(data.dissipation - r)  # (12e), given (31a)
-        return np.concatenate([np.array(rows, dtype=float), _psd_stack(self.lmi, data, z)])
+        return np.concatenate([np.array(rows, dtype=float), self.lmi.form.psd_stack(self.lmi, data, z)])
+
+    def values(self, A: np.ndarray) -> np.ndarray:
+        """The stored entries of the constraint matrix, A = −∂s/∂z, for the state matrix A_k."""
+        return -(self.L0 + self.T @ np.asarray(A, dtype=float).ravel())
 
     def matrix(self, A: np.ndarray) -> _CscMatrix:
-        """The constraint matrix of Clarabel's form, A = −∂s/∂z, for the state matrix A_k."""
-        values = -(self.L0 + self.T @ np.asarray(A, dtype=float).ravel())
-        return _CscMatrix((self.m, N_VARS), values, self.indices, self.indptr)
+        """The constraint matrix of Clarabel's form for the state matrix A_k."""
+        return _CscMatrix((self.m, self.n_vars), self.values(A), self.indices, self.indptr)
+
+    def solve(self, data: LMIData, settings: clarabel.DefaultSettings) -> clarabel.DefaultSolution:
+        """Clarabel's solution of this problem for the data of one instant."""
+        b = self.constant(data)
+        try:
+            if self._solver is None:
+                A = self.matrix(data.A)
+                self._solver = clarabel.DefaultSolver(self._P, self.c, A, b, self.cones, settings)
+            else:
+                self._solver.update(A=self.values(data.A), b=b)
+            return self._solver.solve()
+        except BaseException:
+            self._solver = None  # never reuse a solver that failed
+            raise
+
+
+#: Settings that let one Clarabel solver serve every instant (DefaultSolver.update): Clarabel
+#: refuses updates with chordal decomposition or presolve on (the split of (12b) in
+#: :class:`_SolverForm` leaves nothing to decompose); without equilibration an updated
+#: solver returns bitwise the result of a new one (with it, the scaling would be that of
+#: the first instant); one thread. Measured on the paper's run: 3.6 ms per solve instead of
+#: 4.4 ms, same median iteration count.
+_REUSE_SETTINGS: dict[str, float | int | bool | str] = {
+    "chordal_decomposition_enable": False,
+    "presolve_enable": False,
+    "equilibrate_enable": False,
+    "max_threads": 1,
+}
 
 
 class HinfLMI:
@@ -300,17 +410,16 @@ class HinfLMI:
         self.model = model
         self.r_c, self.q1, self.q2 = r_c, q1, q2
         self.margin, self.check_tol = margin, check_tol
-        psd_map = _psd_linear_map(self)
+        self.form = _SolverForm(model.B1)
+        psd_map = self.form.linear_map(self)
         self._forms = {
             (with_12e, bounded): _ConicForm(self, with_12e, bounded, psd_map)
             for with_12e in (False, True)
             for bounded in (False, True)
         }
-        no_index = np.zeros(0, np.int64)
-        self._P = _CscMatrix((N_VARS, N_VARS), np.zeros(0), no_index, np.zeros(N_VARS + 1, np.int64))  # P = 0
         self._settings = clarabel.DefaultSettings()
         self._settings.verbose = False
-        for key, value in CLARABEL_SETTINGS.items():
+        for key, value in {**CLARABEL_SETTINGS, **_REUSE_SETTINGS}.items():
             setattr(self._settings, key, value)
 
     def solve(self, data: LMIData) -> LMISolution:
@@ -318,10 +427,7 @@ class HinfLMI:
         form = self._forms[(data.dissipation is not None, data.r_max is not None)]
         start = time.perf_counter()
         try:
-            solver = clarabel.DefaultSolver(
-                self._P, form.c, form.matrix(data.A), form.constant(data), form.cones, self._settings
-            )
-            result = solver.solve()
+            result = form.solve(data, self._settings)
         except (KeyboardInterrupt, SystemExit, GeneratorExit):
             raise
         except BaseException as exc:  # anything, a Rust panic included (a BaseException): a
@@ -332,7 +438,7 @@ class HinfLMI:
         text = str(result.status).rsplit(".", 1)[-1]
         status = _STATUS.get(text, "failed")
         z = np.asarray(result.x, dtype=float)
-        if status in ("optimal", "inaccurate") and (z.shape != (N_VARS,) or not np.all(np.isfinite(z))):
+        if status in ("optimal", "inaccurate") and (z.shape != (form.n_vars,) or not np.all(np.isfinite(z))):
             status = "failed"
         if status not in ("optimal", "inaccurate"):
             return LMISolution(status, None, None, np.nan, np.nan, int(result.iterations), elapsed, text)

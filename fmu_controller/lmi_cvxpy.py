@@ -1,9 +1,11 @@
 """The LMI problem (31) written with cvxpy (DPP): an independent statement of the same problem.
 
 The controller solves (31) through :mod:`fmu_controller.lmi`, which hands Clarabel the
-conic data directly. This module states the problem again with cvxpy's modelling layer
-and solves it with the same solver and settings; tests compare the two, and
-``benchmarks/bench_paper.py --backend cvxpy`` measures what the modelling layer costs.
+conic data directly, in a smaller equivalent form. This module states the problem again,
+in full, with cvxpy's modelling layer and solves it with Clarabel (its own chordal
+decomposition, the tolerances of :data:`~fmu_controller.lmi.CLARABEL_SETTINGS` unless
+``tolerance`` is given); tests compare the two, and ``benchmarks/bench_paper.py
+--formulations`` measures what the modelling layer costs.
 Not on the controller's path: importing cvxpy alone takes most of a second.
 """
 
@@ -27,11 +29,19 @@ def _sym(M: cp.Expression) -> cp.Expression:
 class CvxpyHinfLMI(HinfLMI):
     """:class:`~fmu_controller.lmi.HinfLMI` with (31) compiled as four cvxpy problems.
 
-    Same arguments, same :meth:`solve` contract and the same eigenvalue check.
+    Same arguments, same :meth:`solve` contract and the same eigenvalue check; ``tolerance``
+    replaces Clarabel's gap and feasibility tolerances (a reference tighter than the
+    controller, for the tests).
     """
 
-    def __init__(self, model: ErrorModel, r_c: float, q1: float, q2: float, margin: float, check_tol: float):
+    def __init__(
+        self, model: ErrorModel, r_c: float, q1: float, q2: float, margin: float, check_tol: float,
+        tolerance: float | None = None,
+    ):
         super().__init__(model, r_c, q1, q2, margin, check_tol)
+        self.settings = dict(CLARABEL_SETTINGS)
+        if tolerance is not None:
+            self.settings.update(tol_gap_abs=tolerance, tol_gap_rel=tolerance, tol_feas=tolerance)
         self.A = cp.Parameter((5, 5), name="A")
         self.x_e = cp.Parameter(5, name="x_e")
         self.u2_rc = cp.Parameter(2, nonneg=True, name="u_max_sq_over_r_c")
@@ -97,7 +107,7 @@ class CvxpyHinfLMI(HinfLMI):
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", UserWarning)  # "inaccurate" is reported in status
-                problem.solve(solver=cp.CLARABEL, **CLARABEL_SETTINGS)
+                problem.solve(solver=cp.CLARABEL, **self.settings)
         except (KeyboardInterrupt, SystemExit, GeneratorExit):
             raise
         except BaseException as exc:  # a SolverError, or anything else, a Rust panic included (a

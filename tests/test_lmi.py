@@ -85,13 +85,66 @@ def test_conic_data_are_the_matrices_of_31_for_any_state_matrix(lmi: HinfLMI) ->
         for _ in range(3):
             data = LMIData(rng.normal(size=(5, 5)), rng.normal(size=5), 1.0 + rng.random(2),
                            1.3 if with_12e else None, 0.7 if bounded else None)
-            z = rng.normal(size=27)
+            z = rng.normal(size=form.n_vars)  # z of (31), then the split variables of (12b)
             A = form.matrix(data.A)
             dense = np.zeros(A.shape)
-            for col in range(27):
+            for col in range(form.n_vars):
                 span = slice(A.indptr[col], A.indptr[col + 1])
                 dense[A.indices[span], col] = A.data[span]
             assert np.allclose(form.constant(data) - dense @ z, form._stack(data, z), atol=1e-12)
+
+
+def test_split_of_12b_is_exact_at_the_solution(lmi: HinfLMI) -> None:
+    """The solver's blocks replace (12b) ⪯ −δ I by two 2×2 blocks and a 10×10 one; at every
+    point they accept, (12b) itself holds, and they accept the Schur-complement split of any
+    point where (12b) holds with margin."""
+    data = data_at(3.0, np.array([0.01, -0.02, 0.01, 0.0, 0.01]), r_max=1.0)
+    sol = lmi.solve(data)
+    assert sol.ok and lmi.check_solution(data, sol) == []
+    assert [rows for rows, _ in lmi.form.parts] == [[3], [4]] and lmi.form.sizes == [2, 2, 10, 6, 6, 6]
+    N = -lmi.lmi_matrices(data, sol)["12b"] - lmi.margin * np.eye(12)
+    assert np.linalg.eigvalsh(N).min() > -1e-9
+    # T_c = B1_c B1_cᵀ / (g − δ): every block of the split is ⪰ 0 (the converse direction)
+    B1 = lmi.model.B1
+    a = [B1[3, 0] ** 2 / (sol.g - lmi.margin), B1[4, 1] ** 2 / (sol.g - lmi.margin)]
+    z = np.concatenate([sol.Q[np.triu_indices(5)], sol.Y.ravel(), [sol.g, sol.r], a])
+    s = lmi._forms[(False, True)]._stack(data, z)
+    start = 1  # after the row r_max − r
+    for n in lmi.form.sizes:
+        k = n * (n + 1) // 2
+        i, j, scale = _svec_layout(n)
+        block = np.zeros((n, n))
+        block[i, j] = s[start:start + k] / scale
+        block = block + np.triu(block, 1).T
+        assert np.linalg.eigvalsh(block).min() > -1e-9 * (1 + np.abs(block).max())
+        start += k
+    assert start == s.size
+
+
+def _svec_layout(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Row, column and scale of each entry of Clarabel's PSD triangle (upper, by columns)."""
+    i, j = np.array([(i, j) for j in range(n) for i in range(j + 1)]).T
+    return i, j, np.where(i == j, 1.0, np.sqrt(2.0))
+
+
+def test_a_reused_solver_gives_what_a_new_one_gives() -> None:
+    """One Clarabel solver per problem kind is updated from instant to instant; its results are
+    bitwise those of a new solver, whatever came before (infeasible instances included)."""
+    em = ErrorModel.from_parameters(P, (2, 2, 0.7, 0.5, 0.5))
+    reused = HinfLMI(em, 1.0, 2.0, 1.0, 1e-6, 1e-7)
+    rng = np.random.default_rng(7)
+    cases = [data_at(0.0, XE0, r_max=1.0), data_at(0.0, XE0, r_max=None)]
+    cases += [data_at(t, rng.normal(scale=0.05, size=5), r_max=1.0) for t in (1.0, 2.5, 7.0)]
+    cases += [data_at(4.0, rng.normal(scale=0.05, size=5), r_max=1.0, dissipation=d) for d in (1e-6, 0.5)]
+    first = [reused.solve(d) for d in cases]
+    for data, a in zip(reversed(cases), reversed(first), strict=True):
+        again = reused.solve(data)
+        fresh = HinfLMI(em, 1.0, 2.0, 1.0, 1e-6, 1e-7).solve(data)
+        for b in (again, fresh):
+            assert (a.status, a.iterations) == (b.status, b.iterations)
+            if a.ok:
+                assert np.array_equal(a.Q, b.Q) and np.array_equal(a.Y, b.Y) and (a.g, a.r) == (b.g, b.r)
+    assert {s.status for s in first} >= {"optimal", "infeasible"}
 
 
 def test_unpack_gives_a_symmetric_q_from_its_upper_triangle() -> None:
@@ -136,10 +189,14 @@ def test_direct_form_and_cvxpy_form_have_the_same_optimum(lmi: HinfLMI, cvx_lmi:
 
 def test_direct_and_cvxpy_forms_give_the_same_closed_loop() -> None:
     """Results within a stated tolerance when the formulation changes: the optimal Q is not
-    unique (the cost sees Q only through x_eᵀQ⁻¹x_e), so the two forms return gains that differ
-    by ~1e-4. Measured on the paper's run: |Δx| ≤ 4.6e-6 m, |Δy| ≤ 2.0e-6 m, |Δφ| ≤ 9.4e-6 rad,
-    |Δτ| ≤ 1.3e-4 N·m over 50 s; asserted with 2× headroom or more, over the first 25 s
-    (transient, disturbance and recovery), with the same status bits at every sampling instant."""
+    unique (the cost sees Q only through x_eᵀQ⁻¹x_e), and where ε > 0 the gain is very
+    sensitive to the least r (r_c(1 + ε) is r*(1 + 1e-4)). The reference is the full
+    statement of (31) in cvxpy, solved 10× tighter (1e-10) than the controller: at 1e-9 it
+    stops up to 2.5e-6 above the least r that the direct form finds, every LMI holding.
+    Measured on the paper's run against it: |Δx| ≤ 3.2e-6 m, |Δy| ≤ 4.7e-6 m,
+    |Δφ| ≤ 6.8e-6 rad, |Δτ| ≤ 2.6e-4 N·m over 25 s; asserted with 2× headroom or more, over
+    the first 25 s (transient, disturbance and recovery), with the same status bits at
+    every sampling instant."""
     from cosim.engine import build_objects, run_python
     from cosim.results import COLUMNS
     from cosim.scenario import load_scenario
@@ -151,7 +208,7 @@ def test_direct_and_cvxpy_forms_give_the_same_closed_loop() -> None:
         objects = build_objects(scenario)
         if backend == "cvxpy":
             d = objects.controller.lmi
-            objects.controller.lmi = CvxpyHinfLMI(d.model, d.r_c, d.q1, d.q2, d.margin, d.check_tol)
+            objects.controller.lmi = CvxpyHinfLMI(d.model, d.r_c, d.q1, d.q2, d.margin, d.check_tol, 1e-10)
         rows: list[list[float]] = []
         run_python(scenario, objects=objects, observers=[lambda r, rows=rows: rows.append(list(r))])
         runs.append((np.array(rows), objects.controller.records))

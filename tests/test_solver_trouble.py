@@ -47,6 +47,9 @@ def raising_solver():
         def __init__(self, *args: object) -> None:
             self.inner = real(*args)
 
+        def update(self, **data: object) -> None:  # the controller keeps its solver between instants
+            self.inner.update(**data)
+
         def solve(self) -> object:
             if BROKEN[0] <= CLOCK[0] < BROKEN[1]:
                 raise RuntimeError("the solver crashed")  # anything may come out of it
