@@ -55,17 +55,10 @@ def _load_and_build(args: argparse.Namespace) -> tuple[list, Path | None]:
         raise ScenarioError(f"scenario names repeat ({repeated}): their results would overwrite each other")
     if args.engine != "fmu":
         return scenarios, None
-    from cosim.fmu_build import BuildError, build
+    from cosim.fmu_build import build_for_command
     from cosim.system import fmus_needed
 
-    try:
-        build(
-            fmus_needed(scenarios),
-            args.fmu_dir,
-            log=(lambda _msg: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr)),
-        )
-    except BuildError as exc:
-        raise RunError(f"building the FMUs failed: {exc}") from exc
+    build_for_command(fmus_needed(scenarios), args.fmu_dir, args.quiet, RunError)
     return scenarios, args.fmu_dir
 
 
@@ -127,14 +120,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_export_ssp(args: argparse.Namespace) -> int:
-    from cosim.fmu_build import BuildError, build
+    from cosim.fmu_build import build_for_command
     from cosim.ssp import export_fmus, export_ssp
 
     scenario = load_scenario(args.scenario)
-    try:
-        build(export_fmus(scenario), args.fmu_dir, log=lambda _msg: None)
-    except BuildError as exc:
-        raise RunError(f"building the FMUs failed: {exc}") from exc
+    build_for_command(export_fmus(scenario), args.fmu_dir, True, RunError)
     try:
         path = export_ssp(scenario, args.fmu_dir, args.output)
     except ValueError as exc:

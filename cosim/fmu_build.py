@@ -277,6 +277,16 @@ def build(names: list[str], out_dir: Path, clean: bool = False, log=print) -> li
     return paths
 
 
+def build_for_command(names: list[str], out_dir: Path, quiet: bool, error: type[Exception]) -> None:
+    """:func:`build` for a ``wmr-cosim`` command: its lines on stderr unless ``quiet``; a failed
+    build raises ``error`` (the command's exception for a failed step before the runs)."""
+    log = (lambda _msg: None) if quiet else (lambda msg: print(msg, file=sys.stderr))
+    try:
+        build(names, out_dir, log=log)
+    except BuildError as exc:
+        raise error(f"building the FMUs failed: {exc}") from exc
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="Build the project's FMUs (FMI 2.0 co-simulation).")
     parser.add_argument("names", nargs="*", metavar="NAME", help=f"any of {', '.join(FMUS)} (default: all)")

@@ -103,15 +103,10 @@ def sweep(args: argparse.Namespace, run_error: type[Exception]) -> int:
     _check_out(args.out, marker)
     fmu_dir = None
     if args.engine == "fmu":
-        from cosim.fmu_build import BuildError, build
+        from cosim.fmu_build import build_for_command
         from cosim.system import fmus_needed
 
-        try:
-            quiet = args.quiet
-            build(fmus_needed([c.scenario for c in cases]), args.fmu_dir,
-                  log=(lambda _m: None) if quiet else (lambda m: print(m, file=sys.stderr)))
-        except BuildError as exc:
-            raise run_error(f"building the FMUs failed: {exc}") from exc
+        build_for_command(fmus_needed([c.scenario for c in cases]), args.fmu_dir, args.quiet, run_error)
         fmu_dir = args.fmu_dir
     def log(message: str) -> None:
         if not args.quiet:
