@@ -14,6 +14,7 @@ A case without a file (not run yet) is not in the table. Figures (matplotlib, Ag
 from __future__ import annotations
 
 import csv
+import io
 import math
 import statistics
 from collections.abc import Mapping, Sequence
@@ -21,6 +22,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from cosim.campaign import Campaign, Case
+from cosim.results import write_text_atomic
 from cosim.sweep import SweepReport, case_path, identity, read_case
 
 if TYPE_CHECKING:
@@ -65,20 +67,19 @@ def write_table(campaign: Campaign, records: Sequence[Mapping[str, Any]], out_di
         metric_names.extend(k for k in r["metrics"] if k not in metric_names)
     head = ["case", "status", "error", "expect_failures", *campaign.varied, *metric_names,
             "case_time", "run_time"]
+    text = io.StringIO()
+    writer = csv.writer(text)
+    writer.writerow(head)
+    for r in records:
+        timing = r.get("timing") or {}
+        writer.writerow(_cell(v) for v in (
+            r["case"], r["status"], r["error"], "; ".join(r.get("expect_failures") or []),
+            *(r["inputs"].get(p) for p in campaign.varied),
+            *(r["metrics"].get(m) for m in metric_names),
+            timing.get("case_time"), timing.get("run_time"),
+        ))
     path = out_dir / CASES_CSV
-    partial = out_dir / f".{CASES_CSV}.partial"
-    with partial.open("w", newline="") as f:
-        writer = csv.writer(f)
-        writer.writerow(head)
-        for r in records:
-            timing = r.get("timing") or {}
-            writer.writerow(_cell(v) for v in (
-                r["case"], r["status"], r["error"], "; ".join(r.get("expect_failures") or []),
-                *(r["inputs"].get(p) for p in campaign.varied),
-                *(r["metrics"].get(m) for m in metric_names),
-                timing.get("case_time"), timing.get("run_time"),
-            ))
-    partial.replace(path)
+    write_text_atomic(path, text.getvalue(), newline="")
     return path
 
 
@@ -295,7 +296,5 @@ def write_summary(
     if figures:
         lines += ["", "## Figures", "", *(f"![{p.stem}]({p.name})" for p in figures)]
     path = out_dir / SUMMARY_MD
-    partial = out_dir / f".{SUMMARY_MD}.partial"
-    partial.write_text("\n".join(lines) + "\n")
-    partial.replace(path)
+    write_text_atomic(path, "\n".join(lines) + "\n")
     return path

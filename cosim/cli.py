@@ -95,7 +95,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_compare(args: argparse.Namespace) -> int:
     from cosim.compare import metrics_table
     from cosim.plots import write_overlay
-    from cosim.results import read_results
+    from cosim.results import read_results, write_text_atomic
 
     scenarios, fmu_dir = _load_and_build(args)
     windows = [w.name for w in scenarios[0].windows]
@@ -108,9 +108,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     out_dirs = [args.out / s.name for s in scenarios]
     all_metrics = _run_all(args, scenarios, fmu_dir, out_dirs)
     table = metrics_table({s.name: m for s, m in zip(scenarios, all_metrics, strict=True)}, windows)
-    partial = args.out / ".comparison.md.partial"
-    partial.write_text(f"# Comparison\n\n{table}")
-    partial.replace(args.out / "comparison.md")  # atomic
+    write_text_atomic(args.out / "comparison.md", f"# Comparison\n\n{table}")
     runs = {s.name: read_results(d) for s, d in zip(scenarios, out_dirs, strict=True)}
     write_overlay(runs, args.out, scenarios[0].plant.robot.tau_max, "comparison")
     if not args.quiet:

@@ -122,6 +122,16 @@ def json_ready(value: object) -> object:
     return value
 
 
+def write_text_atomic(path: Path, text: str, newline: str | None = None) -> None:
+    """``path`` written atomically: ``text`` into a hidden file beside it, then renamed over it.
+
+    ``newline`` is :meth:`Path.write_text`'s (``""`` for CSV text, whose line ends are its own).
+    """
+    partial = path.with_name(f".{path.name}.partial-{os.getpid()}")
+    partial.write_text(text, newline=newline)
+    partial.replace(path)
+
+
 def check_replaceable(target: Path) -> None:
     """Refuse a target that exists and is not an earlier results folder (which is replaced whole).
 

@@ -37,7 +37,7 @@ from typing import Any
 
 from cosim.campaign import Campaign, Case
 from cosim.expect import Expectation, check
-from cosim.results import json_ready
+from cosim.results import json_ready, write_text_atomic
 
 CASES_DIR = "cases"
 #: metrics.json keys that are wall-clock timings (kept apart: they differ from run to run).
@@ -202,9 +202,7 @@ def read_case(path: Path) -> dict[str, Any] | None:
 
 def write_json(path: Path, data: Any) -> None:
     """``path`` written atomically (a temporary file beside it, then renamed)."""
-    partial = path.with_name(f".{path.name}.partial-{os.getpid()}")
-    partial.write_text(json.dumps(json_ready(data), indent=1, sort_keys=False) + "\n")
-    partial.replace(path)
+    write_text_atomic(path, json.dumps(json_ready(data), indent=1, sort_keys=False) + "\n")
 
 
 @dataclass
