@@ -49,7 +49,7 @@ from typing import Any
 
 import numpy as np
 
-from cosim.expect import Expectation, read_expectations
+from cosim.expect import Expectation, check_window_path, read_expectations
 from cosim.overrides import OverrideError, apply_overrides, get_value, parse_path
 from cosim.scenario import Scenario, parse_scenario
 from cosim.toml_table import ScenarioError, Table, describe, read_toml
@@ -290,9 +290,7 @@ def load_campaign(path: str | Path) -> Campaign:
     error_metric = report.string("error_metric", f"windows.{windows[-1]}.rms_position_error")
     gamma_metric = report.string("gamma_metric", "gamma.max")
     for key, metric in (("error_metric", error_metric), ("gamma_metric", gamma_metric)):
-        parts = metric.split(".")
-        if parts[0] == "windows" and (len(parts) < 3 or parts[1] not in windows):
-            raise report.error(key, f"windows.<one of {', '.join(windows)}>.<metric>", repr(metric))
+        check_window_path(report, key, metric, windows)
     report.finish()
     root.finish()
     return Campaign(

@@ -40,15 +40,21 @@ class Expectation:
         return ", ".join(parts)
 
 
+def check_window_path(tab: Table, key: str, path: str, windows: Sequence[str]) -> None:
+    """Refuse the metric ``path`` (the value at ``tab``'s ``key``) if it is ``windows.…`` but not
+    ``windows.<one of windows>.<metric>``."""
+    parts = path.split(".")
+    if parts[0] == "windows" and (len(parts) < 3 or parts[1] not in windows):
+        raise tab.error(key, f"windows.<one of {', '.join(windows)}>.<metric>", repr(path))
+
+
 def read_expectations(tab: Table, windows: Sequence[str]) -> tuple[Expectation, ...]:
     """The ``[expect]`` table; window names in paths must be among ``windows``."""
     out = []
     for key, value in tab.data.items():
-        parts = key.split(".")
-        if parts[0] not in METRIC_ROOTS:
+        if key.split(".")[0] not in METRIC_ROOTS:
             raise tab.error(key, f"a metric path starting with one of {', '.join(METRIC_ROOTS)}", repr(key))
-        if parts[0] == "windows" and (len(parts) < 3 or parts[1] not in windows):
-            raise tab.error(key, f"windows.<one of {', '.join(windows)}>.<metric>", repr(key))
+        check_window_path(tab, key, key, windows)
         if isinstance(value, bool):
             tab.has(key)
             out.append(Expectation(key, equals=value))
