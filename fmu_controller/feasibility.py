@@ -174,6 +174,24 @@ def _speed_conflict(before: FeasibilityReport, after: FeasibilityReport, how: st
     )
 
 
+def _nudge(
+    reference: FlatReference, limits: FeasibilityLimits, horizon: float, factor: float,
+    profile: RateProfile | None = None,
+) -> tuple[float, FeasibilityReport]:
+    """Raise the uniform ``factor`` (on top of ``profile``) until the sampled check of the scaled
+    reference meets the torque bound, at most 20 times: the factor the check's samples of the
+    peak give can be a little short. Returns the factor and the last check (of the factor
+    before its last rise if none met the bound).
+    """
+    for _ in range(20):
+        slowest = None if profile is None else min(profile.rates) / factor
+        report = check(scaled(reference, factor, profile), limits, horizon, factor, slowest)
+        if report.torque_ok:
+            break
+        factor *= max(1.0 + 1e-6, math.sqrt(report.peak_u / limits.torque_bound))
+    return factor, report
+
+
 def scale_uniformly(
     reference: FlatReference, limits: FeasibilityLimits, horizon: float
 ) -> tuple[float, FeasibilityReport]:
@@ -184,12 +202,7 @@ def scale_uniformly(
         ReferenceRequestError: the factor the torque needs takes the speed below min_speed.
     """
     base = check(reference, limits, horizon)
-    factor = uniform_factor(base)
-    for _ in range(20):  # the peak is sampled: nudge up until the sampled check holds
-        report = check(scaled(reference, factor), limits, horizon, factor)
-        if report.torque_ok:
-            break
-        factor *= max(1.0 + 1e-6, math.sqrt(report.peak_u / limits.torque_bound))
+    factor, report = _nudge(reference, limits, horizon, uniform_factor(base))
     if not report.speed_ok:
         raise _speed_conflict(base, report, f"uniformly by a factor {factor:.4g}")
     return factor, report
@@ -236,13 +249,7 @@ def along_path_profile(
     assert profile is not None
     ref = scaled(reference, 1.0, profile)
     partial = check(ref, limits, horizon)
-    factor = uniform_factor(partial)
-    for _ in range(20):
-        report = check(scaled(reference, factor, profile), limits, horizon, factor,
-                       min(profile.rates) / factor)
-        if report.torque_ok:
-            break
-        factor *= max(1.0 + 1e-6, math.sqrt(report.peak_u / limits.torque_bound))
+    factor, report = _nudge(reference, limits, horizon, uniform_factor(partial), profile)
     if not report.speed_ok:
         raise _speed_conflict(unscaled, report, f"along the path (to {report.slowest_rate:.4g} of its pace)")
     return profile, factor, report
