@@ -15,6 +15,7 @@ from __future__ import annotations
 import csv
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Protocol, runtime_checkable
@@ -368,6 +369,33 @@ SIGNAL_KINDS: dict[str, type[WindowedSignal]] = {
 }
 
 
+#: How :func:`make_signal` words an unknown parameter and a constructor's TypeError
+#: (:func:`_construct`'s ``messages``).
+_PARAMETER_MESSAGES = ("unknown parameters {names} for a {kind!r} signal; allowed: {allowed}",
+                       "bad parameters for a {kind!r} signal: {err}")
+#: How :func:`signal_from_definition` words them.
+_FIELD_MESSAGES = ("unknown fields {names} of a {kind!r} signal", "bad fields of a {kind!r} signal: {err}")
+
+
+def _refuse_unknown(kind: str, params: Mapping[str, object], allowed: Sequence[str], message: str) -> None:
+    """ValueError (``message`` formatted with ``names``, ``kind``, ``allowed``) if ``params``
+    has a name not in ``allowed``."""
+    unknown = sorted(set(params) - set(allowed))
+    if unknown:
+        raise ValueError(message.format(names=", ".join(unknown), kind=kind, allowed=", ".join(allowed)))
+
+
+def _construct(kind: str, params: Mapping[str, object], messages: tuple[str, str]) -> WindowedSignal:
+    """``SIGNAL_KINDS[kind](**params)``; a name that is not one of the class's fields, or a
+    TypeError of its constructor, is a ValueError worded by ``messages`` (unknown, bad)."""
+    cls = SIGNAL_KINDS[kind]
+    _refuse_unknown(kind, params, tuple(f.name for f in fields(cls) if f.init), messages[0])
+    try:
+        return cls(**params)  # type: ignore[arg-type]
+    except TypeError as err:
+        raise ValueError(messages[1].format(kind=kind, err=err)) from None
+
+
 def make_signal(kind: str, params: dict[str, object], base_dir: Path, base_step: float) -> WindowedSignal:
     """Build a signal from the parameters of a scenario's disturbance table.
 
@@ -385,28 +413,17 @@ def make_signal(kind: str, params: dict[str, object], base_dir: Path, base_step:
     """
     if kind not in SIGNAL_KINDS:
         raise ValueError(f"unknown signal kind {kind!r}; valid kinds: {', '.join(SIGNAL_KINDS)}")
-    cls = SIGNAL_KINDS[kind]
     params = dict(params)
-    if kind == "table":
-        allowed = ("file", "column", "interpolation", "start", "stop")
-    else:
-        allowed = tuple(f.name for f in fields(cls) if f.init)
+    if kind != "table":
         if kind == "noise":
             params.setdefault("sample_time", base_step)
-    unknown = sorted(set(params) - set(allowed))
-    if unknown:
-        raise ValueError(
-            f"unknown parameters {', '.join(unknown)} for a {kind!r} signal; allowed: {', '.join(allowed)}"
-        )
-    if kind == "table":
-        if "file" not in params:
-            raise ValueError("a 'table' signal needs a 'file'")
-        file = Path(str(params.pop("file")))
-        return TableSignal.from_csv(base_dir / file, **params)  # type: ignore[arg-type]
-    try:
-        return cls(**params)  # type: ignore[arg-type]
-    except TypeError as err:
-        raise ValueError(f"bad parameters for a {kind!r} signal: {err}") from None
+        return _construct(kind, params, _PARAMETER_MESSAGES)
+    allowed = ("file", "column", "interpolation", "start", "stop")  # TableSignal.from_csv's arguments
+    _refuse_unknown(kind, params, allowed, _PARAMETER_MESSAGES[0])
+    if "file" not in params:
+        raise ValueError("a 'table' signal needs a 'file'")
+    file = Path(str(params.pop("file")))
+    return TableSignal.from_csv(base_dir / file, **params)  # type: ignore[arg-type]
 
 
 def signal_definition(signal: WindowedSignal) -> dict[str, object]:
@@ -438,12 +455,4 @@ def signal_from_definition(definition: object) -> WindowedSignal:
     if not isinstance(definition, dict) or definition.get("kind") not in SIGNAL_KINDS:
         raise ValueError(f"a signal definition is an object with a 'kind' of {', '.join(SIGNAL_KINDS)}")
     params = {k: v for k, v in definition.items() if k != "kind"}
-    cls = SIGNAL_KINDS[str(definition["kind"])]
-    allowed = [f.name for f in fields(cls) if f.init]
-    unknown = sorted(set(params) - set(allowed))
-    if unknown:
-        raise ValueError(f"unknown fields {', '.join(unknown)} of a {definition['kind']!r} signal")
-    try:
-        return cls(**params)
-    except TypeError as err:
-        raise ValueError(f"bad fields of a {definition['kind']!r} signal: {err}") from None
+    return _construct(definition["kind"], params, _FIELD_MESSAGES)
