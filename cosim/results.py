@@ -177,8 +177,9 @@ class ResultsWriter:
             raise ValueError("flush_every must be at least 1")
         self._flush_every = int(flush_every)
         self._integer_positions = tuple(i for i, c in enumerate(self.columns) if c in INTEGER_COLUMNS)
+        self._float_positions = tuple(i for i, c in enumerate(self.columns) if c not in INTEGER_COLUMNS)
         self._fields = [""] * len(self.columns)  # the text of each value of the last row
-        self._last: list[object] = [None] * len(self.columns)  # and the value it is the text of
+        self._last: list[object] = [None] * len(self.columns)  # and the value it is the text of (floats)
         self.target.parent.mkdir(parents=True, exist_ok=True)
         self.staging = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.partial-", dir=self.target.parent))
         self._file = open(self.staging / RESULTS_CSV, "w", encoding="utf-8", newline="")  # noqa: SIM115
@@ -192,20 +193,20 @@ class ResultsWriter:
             raise RuntimeError("the results have already been committed or aborted")
         if len(values) != len(self.columns):
             raise ValueError(f"row has {len(values)} values, expected {len(self.columns)}")
-        for i in self._integer_positions:
+        fields, last = self._fields, self._last
+        for i in self._integer_positions:  # checked before any other value is converted
             f = float(values[i])
             if not f.is_integer():
                 raise ValueError(f"column {self.columns[i]!r} takes integers, got {values[i]!r}")
+            fields[i] = str(int(f))
         # repr(float) (shortest round-trip text) is the cost of a row: a value that is the very
         # same float object as in the previous row (an output held between communication
         # points) keeps its text.
-        fields, last = self._fields, self._last
-        for i, value in enumerate(values):
+        for i in self._float_positions:
+            value = values[i]
             if value is not last[i] or type(value) is not float:
                 fields[i] = repr(float(value))
                 last[i] = value
-        for i in self._integer_positions:
-            fields[i] = str(int(float(values[i])))
         self._file.write(",".join(fields) + "\n")
         self.rows += 1
         if self.rows % self._flush_every == 0:
