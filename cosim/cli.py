@@ -55,17 +55,10 @@ def _load_and_build(args: argparse.Namespace) -> tuple[list, Path | None]:
         raise ScenarioError(f"scenario names repeat ({repeated}): their results would overwrite each other")
     if args.engine != "fmu":
         return scenarios, None
-    from cosim.fmu_build import BuildError, build
+    from cosim.fmu_build import build_for_command
     from cosim.system import fmus_needed
 
-    try:
-        build(
-            fmus_needed(scenarios),
-            args.fmu_dir,
-            log=(lambda _msg: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr)),
-        )
-    except BuildError as exc:
-        raise RunError(f"building the FMUs failed: {exc}") from exc
+    build_for_command(fmus_needed(scenarios), args.fmu_dir, args.quiet, RunError)
     return scenarios, args.fmu_dir
 
 
@@ -102,7 +95,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_compare(args: argparse.Namespace) -> int:
     from cosim.compare import metrics_table
     from cosim.plots import write_overlay
-    from cosim.results import read_results
+    from cosim.results import read_results, write_text_atomic
 
     scenarios, fmu_dir = _load_and_build(args)
     windows = [w.name for w in scenarios[0].windows]
@@ -115,9 +108,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     out_dirs = [args.out / s.name for s in scenarios]
     all_metrics = _run_all(args, scenarios, fmu_dir, out_dirs)
     table = metrics_table({s.name: m for s, m in zip(scenarios, all_metrics, strict=True)}, windows)
-    partial = args.out / ".comparison.md.partial"
-    partial.write_text(f"# Comparison\n\n{table}")
-    partial.replace(args.out / "comparison.md")  # atomic
+    write_text_atomic(args.out / "comparison.md", f"# Comparison\n\n{table}")
     runs = {s.name: read_results(d) for s, d in zip(scenarios, out_dirs, strict=True)}
     write_overlay(runs, args.out, scenarios[0].plant.robot.tau_max, "comparison")
     if not args.quiet:
@@ -127,14 +118,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_export_ssp(args: argparse.Namespace) -> int:
-    from cosim.fmu_build import BuildError, build
+    from cosim.fmu_build import build_for_command
     from cosim.ssp import export_fmus, export_ssp
 
     scenario = load_scenario(args.scenario)
-    try:
-        build(export_fmus(scenario), args.fmu_dir, log=lambda _msg: None)
-    except BuildError as exc:
-        raise RunError(f"building the FMUs failed: {exc}") from exc
+    build_for_command(export_fmus(scenario), args.fmu_dir, True, RunError)
     try:
         path = export_ssp(scenario, args.fmu_dir, args.output)
     except ValueError as exc:
