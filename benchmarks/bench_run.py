@@ -172,6 +172,7 @@ def main() -> None:
     parser.add_argument("--fmu-dir", type=Path, default=ROOT / "build" / "fmus")
     parser.add_argument("--skip-cli", action="store_true", help="no CLI runs (in-process figures only)")
     args = parser.parse_args()
+    args.scenario = [p.resolve() for p in args.scenario]  # the CLI runs in a temporary folder
     scenarios = [load_scenario(p) for p in args.scenario]
     build(fmus_needed(scenarios), args.fmu_dir, log=lambda _msg: None)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")

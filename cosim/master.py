@@ -61,41 +61,46 @@ class MasterError(Exception):
         super().__init__(f"{instance} at t = {t:g} s: {message}")
 
 
+def output_dependencies(slave: Slave) -> dict[str, frozenset[str]]:
+    """{output: the inputs it depends on at the same instant}, from the ModelStructure
+    (none declared: all inputs)."""
+    inputs = frozenset(slave.names("input"))
+    out = {}
+    for o in slave.description.outputs:
+        deps = o.dependencies
+        out[o.variable.name] = inputs if deps is None else frozenset(d.name for d in deps) & inputs
+    for name in slave.names("output"):
+        out.setdefault(name, inputs)
+    return out
+
+
 def dependency_levels(
-    members: Mapping[str, Member], connections: Sequence[Connection]
+    members: Mapping[str, Member], connections: Sequence[Connection],
+    depends: Mapping[str, Mapping[str, frozenset[str]]] | None = None,
 ) -> list[list[Connection]]:
     """Group connections in levels: each depends only on connections of earlier levels.
+
+    ``depends``: :func:`output_dependencies` of each member (derived here if not given).
 
     Raises:
         ValueError: an algebraic loop, or a connection naming a variable a slave lacks.
     """
-    depends_on_input: dict[tuple[str, str], set[str] | None] = {}
     for c in connections:
         for name, var, causality in ((c.source, c.output, "output"), (c.target, c.input, "input")):
             slave = members[name].slave
             if var not in slave.variables or slave.variables[var].causality != causality:
                 raise ValueError(f"connection {c}: {name} has no {causality} {var!r} ({slave.path.name})")
-        sv = members[c.source].slave.variables[c.output]
-        deps = None
-        for out in members[c.source].slave.description.outputs:
-            if out.variable is sv and out.dependencies is not None:
-                deps = {d.name for d in out.dependencies}
-        depends_on_input[(c.source, c.output)] = deps
+    if depends is None:
+        depends = {name: output_dependencies(m.slave) for name, m in members.items()}
     remaining = list(connections)
     levels: list[list[Connection]] = []
     written: set[tuple[str, str]] = set()
     inputs_fed = {(c.target, c.input) for c in connections}
     while remaining:
-        level = []
-        for c in remaining:
-            deps = depends_on_input[(c.source, c.output)]
-            needed = (
-                {(c.source, i) for i in deps}
-                if deps is not None
-                else {(c.source, i) for i in members[c.source].slave.names("input")}
-            )
-            if (needed & inputs_fed) <= written:
-                level.append(c)
+        level = [
+            c for c in remaining
+            if ({(c.source, i) for i in depends[c.source][c.output]} & inputs_fed) <= written
+        ]
         if not level:
             raise ValueError("algebraic loop among the connections: " + ", ".join(map(str, remaining)))
         levels.append(level)
@@ -120,22 +125,20 @@ class _Read:
 
 
 @dataclass
-class _Level:
-    """One dependency level in a plan: the reads of due slaves, and the connections from slaves
-    that are not due into due ones, which deliver the value last read (output, target,
-    input, manipulator or None)."""
-
-    reads: list[_Read]
-    held: list[tuple[tuple[str, str], str, str, Manipulator | None]]
-
-
-@dataclass
 class _Plan:
-    """What one communication point does, for one set of due slaves, made once."""
+    """What one communication point does, for one set of due slaves, made once.
+
+    ``held``: the connections from slaves that are not due into due ones, which deliver the
+    value last read (output, target, input, manipulator or None); those values cannot change
+    at this point, so they are written first, with the unconnected manipulated inputs.
+    ``levels``: the reads of due slaves, level by level. ``final``: the recorded outputs still
+    to read at the end.
+    """
 
     due: list[str]
     unconnected: list[tuple[tuple[str, str], bool]]  # (instance, variable), is a parameter
-    levels: list[_Level]
+    held: list[tuple[tuple[str, str], str, str, Manipulator | None]]
+    levels: list[list[_Read]]
     final: list[_Read]
 
 
@@ -152,8 +155,9 @@ class Execution:
 
     What a communication point does depends only on which slaves are due; for each such set
     a plan is made once (:class:`_Plan`): the batched reads in dependency order, and the
-    recorded outputs still to read at the end, without those read for a connection whose
-    value cannot change afterwards (no input it depends on is written later at that point).
+    recorded outputs still to read at the end. A read for a connection also takes the
+    slave's recorded outputs whose inputs are all written by then (none is written later at
+    that point), so that a slave whose outputs nothing due feeds back into is read once.
     Writes into inputs wait until the slave's outputs that depend on them are read, or
     until its step, so that a slave gets one fmi2SetReal where the levels would make
     several; parameters (events on tunable ones) are set at once.
@@ -170,7 +174,8 @@ class Execution:
     ) -> None:
         self.base_step = base_step
         self.members = dict(members)
-        self.levels = dependency_levels(self.members, connections)
+        self._depends = {name: output_dependencies(m.slave) for name, m in self.members.items()}
+        self.levels = dependency_levels(self.members, connections, self._depends)
         self.manipulators = dict(manipulators)
         self.recorded = list(recorded)
         for name, var in [*self.manipulators, *self.recorded]:
@@ -196,7 +201,6 @@ class Execution:
             ]
             for name, m in self.members.items()
         }
-        self._depends = {name: self._output_dependencies(m.slave) for name, m in self.members.items()}
         self._plans: dict[tuple[bool, ...], _Plan] = {}
         self._pending: dict[str, dict[str, float]] = {name: {} for name in self.members}
 
@@ -206,18 +210,6 @@ class Execution:
             return float(member.parameters[var])
         start = member.slave.variables[var].start
         return float(start) if start is not None else 0.0
-
-    @staticmethod
-    def _output_dependencies(slave: Slave) -> dict[str, frozenset[str]]:
-        """{output: the inputs it depends on at the same instant} (none declared: all inputs)."""
-        inputs = frozenset(slave.names("input"))
-        out = {}
-        for o in slave.description.outputs:
-            deps = o.dependencies
-            out[o.variable.name] = inputs if deps is None else frozenset(d.name for d in deps) & inputs
-        for name in slave.names("output"):
-            out.setdefault(name, inputs)
-        return out
 
     # -- plans -------------------------------------------------------------------------
     def _plan(self, n: int) -> _Plan:
@@ -233,41 +225,45 @@ class Execution:
         unconnected = [
             (k, variables[k[0]][k[1]].causality != "input") for k in self._unconnected if k[0] in due
         ]
-        levels: list[_Level] = []
-        read_final: set[tuple[str, str]] = set()  # read for a connection and not written into later
-        for i, level in enumerate(self.levels):
-            written_later = {(c.target, c.input) for later in self.levels[i + 1 :] for c in later}
+        held = [
+            ((c.source, c.output), c.target, c.input, self.manipulators.get((c.target, c.input)))
+            for level in self.levels
+            for c in level
+            if c.source not in due and c.target in due
+        ]
+        # what the reads of due slaves write, level by level (manipulators act at the target's
+        # communication points only, so connections into slaves that are not due are not written)
+        feeding = [[c for c in level if c.source in due] for level in self.levels]
+        levels: list[list[_Read]] = []
+        read: set[tuple[str, str]] = set()  # outputs read whose value cannot change afterwards
+        for i, level in enumerate(feeding):
             reads: list[_Read] = []
             by_source: dict[str, list[Connection]] = {}
             for c in level:
                 by_source.setdefault(c.source, []).append(c)
             for source, conns in by_source.items():
-                if source not in due:
-                    continue
-                outputs = list(dict.fromkeys(c.output for c in conns))
                 deps = self._depends[source]
+                later = {c.input for rest in feeding[i + 1 :] for c in rest if c.target == source}
+                outputs = list(dict.fromkeys(c.output for c in conns))
+                outputs += [
+                    v for v in self._outputs_read[source]
+                    if v not in outputs and (source, v) not in read and deps[v].isdisjoint(later)
+                ]
                 feeds = [
                     (c.output, c.target, c.input, self.manipulators.get((c.target, c.input)))
                     for c in conns
-                    if c.target in due  # manipulators act at the target's communication points only
+                    if c.target in due
                 ]
                 reads.append(_Read(source, outputs, frozenset().union(*(deps[o] for o in outputs)), feeds))
-                read_final |= {
-                    (source, o) for o in outputs if not {(source, d) for d in deps[o]} & written_later
-                }
-            held = [
-                ((c.source, c.output), c.target, c.input, self.manipulators.get((c.target, c.input)))
-                for c in level
-                if c.source not in due and c.target in due
-            ]
-            levels.append(_Level(reads, held))
+                read |= {(source, o) for o in outputs if deps[o].isdisjoint(later)}
+            levels.append(reads)
         final = []
         for name in self.members:
-            outputs = [v for v in self._outputs_read[name] if (name, v) not in read_final]
+            outputs = [v for v in self._outputs_read[name] if (name, v) not in read]
             if name in due and outputs:
                 deps = self._depends[name]
                 final.append(_Read(name, outputs, frozenset().union(*(deps[o] for o in outputs)), []))
-        return _Plan([name for name in self.members if name in due], unconnected, levels, final)
+        return _Plan([name for name in self.members if name in due], unconnected, held, levels, final)
 
     # -- life cycle ------------------------------------------------------------------
     def initialize(self) -> None:
@@ -336,14 +332,14 @@ class Execution:
             start = time.perf_counter()
             member.slave.set(list(written), list(written.values()))
             member.time_in_calls += time.perf_counter() - start
+        for source_output, target, input_, manipulate in plan.held:
+            value = self.values[source_output]
+            if manipulate is not None:
+                value = manipulate(t, value)
+            values[target][input_] = value
+            self.values[(target, input_)] = value
         for level in plan.levels:
-            for source_output, target, input_, manipulate in level.held:
-                value = self.values[source_output]
-                if manipulate is not None:
-                    value = manipulate(t, value)
-                values[target][input_] = value
-                self.values[(target, input_)] = value
-            for read in level.reads:
+            for read in level:
                 got = dict(zip(read.outputs, self._read(read), strict=True))
                 source = read.name
                 for output, value in got.items():

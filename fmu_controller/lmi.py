@@ -212,6 +212,10 @@ def _w_components(B1: np.ndarray) -> list[tuple[list[int], list[int]]]:
     return parts
 
 
+#: Indices in (12b) of the states and the outputs (the x-z block).
+_XZ = np.r_[0:5, 7:12]
+
+
 class _SolverForm:
     """How the inequalities of :func:`lmi_matrices` become the cones of the solver's form.
 
@@ -239,54 +243,79 @@ class _SolverForm:
         self.parts = []  # (state rows, indices in N of the block), per part of B1
         for rows, channels in _w_components(B1):
             self.parts.append((rows, rows + [5 + i for i in channels]))
-        self.n_vars = N_VARS + sum(len(rows) * (len(rows) + 1) // 2 for rows, _ in self.parts)
+        n_t = [len(rows) * (len(rows) + 1) // 2 for rows, _ in self.parts]
+        self.n_vars = N_VARS + sum(n_t)
         self.sizes = [len(idx) for _, idx in self.parts] + [10, 6, 6, 6]
-        self.svec = {n: _svec_indices(n) for n in set(self.sizes)}
+        # Each block's svec as a gather from [N, (31a), (12d_1), (12d_2), 0] (flattened),
+        # plus a fixed map of the T_c: s = src[gather] · scale + T_map z[27:].
+        zero = 144 + 3 * 36
+        gather: list[int] = []
+        scale: list[float] = []
+        t_entries: list[tuple[int, int, float]] = []  # (row of s, T variable, coefficient)
+        t_var = 0
+        xz_t: dict[tuple[int, int], int] = {}  # (state row, state row) in the x-z block → T variable
+        for rows, idx in self.parts:
+            n = len(rows)
+            t_of = {}
+            for b in range(n):
+                for a in range(b + 1):
+                    t_of[(a, b)] = t_var
+                    xz_t[(rows[a], rows[b])] = t_var
+                    t_var += 1
+            for i, j, sc in zip(*_svec_indices(len(idx)), strict=True):
+                if j < n:  # T_c in the top-left corner
+                    t_entries.append((len(gather), t_of[(i, j)], sc))
+                    gather.append(zero)
+                else:
+                    gather.append(12 * idx[i] + idx[j])
+                scale.append(sc)
+        for i, j, sc in zip(*_svec_indices(10), strict=True):  # x-z block, T_c taken from its corner
+            if (_XZ[i], _XZ[j]) in xz_t:
+                t_entries.append((len(gather), xz_t[(_XZ[i], _XZ[j])], -sc))
+            gather.append(12 * _XZ[i] + _XZ[j])
+            scale.append(sc)
+        for offset in (144, 180, 216):  # (31a), (12d_1), (12d_2)
+            for i, j, sc in zip(*_svec_indices(6), strict=True):
+                gather.append(offset + 6 * i + j)
+                scale.append(sc)
+        self._gather, self._scale = np.array(gather), np.array(scale)
+        self._t_map = np.zeros((len(gather), sum(n_t)))
+        for row, var, coefficient in t_entries:
+            self._t_map[row, var] += coefficient
 
     def psd_stack(self, lmi: HinfLMI, data: LMIData, z: np.ndarray) -> np.ndarray:
         """The svec of each PSD block of the solver's form at z (n_vars,), margins applied."""
         Q, Y, g, r = unpack(z)
         mats = lmi_matrices(lmi.model, lmi.r_c, data, Q, Y, g, r)
         N = -mats["12b"] - lmi.margin * np.eye(12)  # (12b) ⪯ −δ I  ⟺  N ⪰ 0
-        xz = N[_XZ][:, _XZ]
-        blocks = []
-        offset = N_VARS
-        for rows, idx in self.parts:
-            n = len(rows)
-            T = np.zeros((n, n))
-            T[np.triu_indices(n)] = z[offset:offset + n * (n + 1) // 2]
-            T = T + np.triu(T, 1).T
-            offset += n * (n + 1) // 2
-            block = N[idx][:, idx]
-            block[:n, :n] = T
-            xz[np.ix_(rows, rows)] -= T
-            blocks.append(block)
-        blocks += [xz, mats["31a"], mats["12d_1"], mats["12d_2"]]
-        parts = []
-        for M in blocks:
-            i, j, scale = self.svec[M.shape[0]]
-            parts.append(M[i, j] * scale)
-        return np.concatenate(parts)
+        src = np.concatenate([N.ravel(), *(mats[k].ravel() for k in ("31a", "12d_1", "12d_2")), [0.0]])
+        return src[self._gather] * self._scale + self._t_map @ z[N_VARS:]
 
     def linear_map(self, lmi: HinfLMI) -> tuple[np.ndarray, list[np.ndarray]]:
         """∂s/∂z of the PSD blocks as L0 + Σ_p A_k[p] L_p: (L0, [L_p]), each (m_psd, n_vars).
 
         Found by evaluating :meth:`psd_stack` at unit points: s is affine in z, and its
-        linear part is affine in A_k (the term A Q + Q Aᵀ of (12b)).
+        linear part is affine in A_k (the term A Q + Q Aᵀ of (12b)). The columns of the
+        variables that meet A_k are found first, with one random A, and only those are
+        probed again for each entry of A.
         """
         unit = np.eye(self.n_vars)
 
-        def linear_part(A: np.ndarray) -> np.ndarray:
+        def linear_part(A: np.ndarray, columns: range | np.ndarray) -> np.ndarray:
             data = LMIData(A, np.zeros(5), np.zeros(2), None, None)
-            s0 = self.psd_stack(lmi, data, unit[0] * 0.0)
-            return np.stack([self.psd_stack(lmi, data, unit[k]) - s0 for k in range(self.n_vars)], axis=1)
+            s0 = self.psd_stack(lmi, data, np.zeros(self.n_vars))
+            return np.stack([self.psd_stack(lmi, data, unit[k]) - s0 for k in columns], axis=1)
 
-        L0 = linear_part(np.zeros((5, 5)))
-        return L0, [linear_part(np.eye(25)[p].reshape(5, 5)) - L0 for p in range(25)]
-
-
-#: Indices in (12b) of the states and the outputs (the x-z block).
-_XZ = np.r_[0:5, 7:12]
+        every = range(self.n_vars)
+        L0 = linear_part(np.zeros((5, 5)), every)
+        probe = np.random.default_rng(0).uniform(1.0, 2.0, (5, 5))
+        meets_A = np.flatnonzero(np.any(linear_part(probe, every) != L0, axis=0))
+        Lp = []
+        for p in range(25):
+            L = np.zeros_like(L0)
+            L[:, meets_A] = linear_part(np.eye(25)[p].reshape(5, 5), meets_A) - L0[:, meets_A]
+            Lp.append(L)
+        return L0, Lp
 
 
 class _ConicForm:

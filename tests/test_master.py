@@ -2,8 +2,9 @@
 
 The co-simulation's results are checked elsewhere against the Python engine, to the bit
 (tests/test_engines.py, tests/test_wiring.py); here: that the master reaches them with one
-fmi2SetReal and two fmi2GetReal per base step on the robot, and that the reference columns it
-evaluates in blocks are the values :meth:`FlatReference.at` gives row by row.
+fmi2SetReal and one fmi2GetReal per base step on the robot (two at the controller's points),
+and that the reference columns it evaluates in blocks are the values
+:meth:`FlatReference.at` gives row by row.
 """
 
 from __future__ import annotations
@@ -70,10 +71,12 @@ def counted(slave, calls: Counter) -> None:
     slave.reader, slave.writer, slave.do_step = counting_reader, counting_writer, counting_step
 
 
-def test_the_robot_gets_one_set_and_two_gets_per_base_step(built_fmus: dict[str, Path]) -> None:  # noqa: F811
-    """The paper's loop, 1 s: per base step the robot's state is read once for the controller,
-    its four inputs (w1, w2 from the disturbances, tau1, tau2 from the controller) are set in
-    one call, and its applied torques read once; the controller is called at its 0.2 s points only."""
+def test_the_robot_gets_one_set_and_one_get_per_base_step(built_fmus: dict[str, Path]) -> None:  # noqa: F811
+    """The paper's loop, 1 s: per base step the robot's four inputs (w1, w2 from the
+    disturbances, tau1, tau2 from the controller) are set in one call and its outputs read in
+    one; only at the controller's 0.2 s points, where the torques are new, are the state (for
+    the controller) and the applied torques (after) two reads. The controller is called at its
+    points only, its outputs read once."""
     scenario = dataclasses.replace(load_scenario(SCENARIOS / "paper_fig4.toml"), stop_time=1.0)
     execution, _ = build_execution(scenario, next(iter(built_fmus.values())).parent)
     plant, controller = Counter(), Counter()
@@ -84,12 +87,12 @@ def test_the_robot_gets_one_set_and_two_gets_per_base_step(built_fmus: dict[str,
     exchanges, steps = 101, 100
     assert len(rows) == exchanges
     initial = 1  # at initialisation: the parameters set, the start values of the recorded inputs read
-    assert plant["step"] == steps and plant["get"] == initial + 2 * exchanges
+    points = 6  # t = 0, 0.2, …, 1.0
+    assert plant["step"] == steps and plant["get"] == initial + exchanges + points
     assert plant["set"] == initial + exchanges
     assert plant["set w1,w2,tau1,tau2"] == exchanges
-    points = 6  # t = 0, 0.2, …, 1.0
     assert controller["set"] == initial + points and controller["step"] == points - 1
-    assert controller["get"] == initial + 2 * points  # the torques for the robot, then the rest
+    assert controller["get"] == initial + points  # the torques for the robot and the rest, at once
 
 
 def test_a_dfl_run_loads_neither_the_solver_nor_matplotlib(tmp_path: Path) -> None:
