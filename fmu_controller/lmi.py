@@ -67,7 +67,9 @@ CLARABEL_SETTINGS: dict[str, float | int | bool | str] = {
 #: Layout of the decision vector z (27,): the upper triangle of Q row by row, Y row by
 #: row, then g and r.
 N_VARS = 27
-_IQ = np.triu_indices(5)
+_IQ = np.zeros((5, 5), dtype=np.intp)  # entry (i, j) of Q is z[_IQ[i, j]]
+_IQ[np.triu_indices(5)] = np.arange(15)
+_IQ = np.maximum(_IQ, _IQ.T)
 IDX_G, IDX_R = 25, 26
 
 #: Clarabel's statuses, mapped to ours. A point from "AlmostSolved", an iteration or
@@ -130,11 +132,9 @@ class LMISolution:
 
 
 def unpack(z: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
-    """Q (5, 5) symmetric, Y (2, 5), g, r from the decision vector z (27,)."""
-    Q = np.zeros((5, 5))
-    Q[_IQ] = z[:15]
-    Q = Q + np.triu(Q, 1).T
-    return Q, np.reshape(z[15:25], (2, 5)), float(z[IDX_G]), float(z[IDX_R])
+    """Q (5, 5) symmetric, Y (2, 5), g, r from the decision vector z (27,) (or longer: the
+    solver's split variables follow)."""
+    return z[_IQ], z[15:25].reshape(2, 5).copy(), float(z[IDX_G]), float(z[IDX_R])
 
 
 def lmi_matrices(
@@ -487,16 +487,19 @@ class HinfLMI:
         if not sol.ok:
             return ["no solution"]
         bad = []
-        for name, M in self.lmi_matrices(data, sol).items():
-            eig = np.linalg.eigvalsh((M + M.T) / 2)
-            if name == "12b":
-                if eig.max() >= 0.0:
-                    bad.append(f"(12b) max eigenvalue {eig.max():.3g} ≥ 0")
-            elif name == "Q":
-                if eig.min() <= 0.0:
-                    bad.append(f"Q min eigenvalue {eig.min():.3g} ≤ 0")
-            elif eig.min() < -self.check_tol * (1.0 + np.abs(eig).max()):
-                bad.append(f"({name}) min eigenvalue {eig.min():.3g} < 0")
+        mats = self.lmi_matrices(data, sol)
+        top = np.linalg.eigvalsh((mats["12b"] + mats["12b"].T) / 2).max()
+        if top >= 0.0:
+            bad.append(f"(12b) max eigenvalue {top:.3g} ≥ 0")
+        low = np.linalg.eigvalsh((sol.Q + sol.Q.T) / 2).min()
+        if low <= 0.0:
+            bad.append(f"Q min eigenvalue {low:.3g} ≤ 0")
+        names = [name for name in mats if name not in ("12b", "Q")]  # the (6, 6) ones, in one call
+        stack = np.stack([mats[name] for name in names])
+        eig = np.linalg.eigvalsh((stack + stack.transpose(0, 2, 1)) / 2)
+        for name, e in zip(names, eig, strict=True):
+            if e.min() < -self.check_tol * (1.0 + np.abs(e).max()):
+                bad.append(f"({name}) min eigenvalue {e.min():.3g} < 0")
         if data.r_max is not None and sol.r > data.r_max + self.check_tol:
             bad.append(f"r = {sol.r:.6g} > r_c(1+ε) = {data.r_max:.6g}")
         if not np.isfinite(sol.g) or sol.g <= 0:

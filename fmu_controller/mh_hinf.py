@@ -136,9 +136,13 @@ class MovingHorizonHinf:
     # -- Algorithm 1 -----------------------------------------------------------
     def u_max(self, t_k: float) -> np.ndarray:
         """u_jk,max of (13): min over [t_k, t_k + Ts] of tau_max − |u_d,j(t)|, (2,) [N·m]."""
-        grid = t_k + np.linspace(0.0, self.config.Ts, self.config.umax_grid)
-        u_d = self.reference.sample(grid).u_d
-        return self.config.tau_max - np.abs(u_d).max(axis=0)
+        return self._interval(t_k)[2]
+
+    def _interval(self, t_k: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """ξ_d(t_k) (5,), u_d(t_k) (2,) and u_jk,max of (13) (2,), from one evaluation of the
+        reference on the grid of (13) over [t_k, t_k + Ts], whose first point is t_k."""
+        grid = self.reference.sample(t_k + np.linspace(0.0, self.config.Ts, self.config.umax_grid))
+        return grid.xi_d[0], grid.u_d[0], self.config.tau_max - np.abs(grid.u_d).max(axis=0)
 
     def _solve(
         self, A: np.ndarray, x_e: np.ndarray, u_max: np.ndarray, dissipation: float | None, least_first: bool
@@ -178,9 +182,10 @@ class MovingHorizonHinf:
         accepted = sol if sol.ok and not self.lmi.check_solution(data, sol) else None
         return accepted, data, eps, solutions
 
-    def _sample(self, t: float, xi: np.ndarray, xi_d: np.ndarray, u_d: np.ndarray) -> tuple[float, int, int]:
+    def _sample(
+        self, t: float, xi: np.ndarray, xi_d: np.ndarray, u_d: np.ndarray, u_max: np.ndarray
+    ) -> tuple[float, int, int]:
         x_e = tracking_error(xi, xi_d)
-        u_max = self.u_max(t)
         status = Status.OK
         if np.any(u_max < U_MAX_FLOOR):
             status |= Status.CHECK_FAILED  # the reference itself leaves no room
@@ -243,9 +248,11 @@ class MovingHorizonHinf:
         sampling = self._is_sampling_instant(t)
         if sampling:  # the instant as k·Ts, so that hosts whose clocks differ by round-off agree
             t = self.next_sample_time()
-        xi_d, u_d = self.reference.at(t)
         if sampling:
-            solve_time, solves, iterations = self._sample(t, xi, xi_d, u_d)
+            xi_d, u_d, u_max = self._interval(t)
+            solve_time, solves, iterations = self._sample(t, xi, xi_d, u_d, u_max)
+        else:
+            xi_d, u_d = self.reference.at(t)
         self.last_t = t
         x_e = tracking_error(xi, xi_d)
         u = self.K @ x_e + u_d  # (16)
