@@ -10,15 +10,19 @@ scenarios/paper_fig4_dfl_a.toml) it prints medians over ``--repeat`` runs of:
 * one co-simulation in this process: its wall time and the time spent in each FMU's calls
   (controller, robot; FMI calls included) as the master measures them, the master being the
   rest; the robot's share is also given of the CLI's wall time;
-* the numerics alone, timed on the Python engine doing the same work (controller.evaluate and
-  Robot.do_step, same results): the FMI and master overhead is the co-simulation's wall time
-  minus those;
+* the numerics alone, timed on the Python engine doing the same work (building the reference,
+  controller and robot objects, which the FMUs do when they are instantiated and initialised;
+  controller.evaluate; Robot.do_step; same results): the FMI and master overhead is the
+  co-simulation's wall time minus those;
 * the controller's latency at its sampling instants through its FMU alone: from setting the
   measured state (fmi2SetReal) to the torque read back (fmi2GetReal), p50 and p99, and the same
   with the fmi2DoStep that follows. The inputs are the measurements the co-simulation gave the
   controller, replayed, so the FMU solves the same problems as in the run.
 
-The machine is shared; the spread (min–max) is printed beside each median.
+The machine is shared; the spread (min–max) is printed beside each median. Python writes
+bytecode caches here, as a normal installation does, also when ``PYTHONDONTWRITEBYTECODE``
+is set (as on the machines this project is developed on): the first CLI run, not timed,
+writes them.
 """
 
 from __future__ import annotations
@@ -39,7 +43,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from cosim.engine import run_python  # noqa: E402
+from cosim.engine import build_objects, run_python  # noqa: E402
 from cosim.fmi import Slave  # noqa: E402
 from cosim.fmu_build import build  # noqa: E402
 from cosim.run import ColumnRecorder  # noqa: E402
@@ -57,18 +61,20 @@ def spread(values: Sequence[float], unit: str = "s", scale: float = 1.0, digits:
 
 
 def cli_wall(scenario: Path, fmu_dir: Path, figures: bool, repeat: int) -> list[float]:
-    """Wall times of ``python -m cosim.cli run`` in fresh processes [s]."""
+    """Wall times of ``python -m cosim.cli run`` in fresh processes [s], after one untimed run."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
     times = []
     with tempfile.TemporaryDirectory() as tmp:
-        for i in range(repeat):
+        for i in range(-1, repeat):
             cmd = [sys.executable, "-m", "cosim.cli", "run", str(scenario), "--quiet",
                    "--fmu-dir", str(fmu_dir), "--out", str(Path(tmp) / f"run{i}")]
             if not figures:
                 cmd.append("--no-figures")
             start = time.perf_counter()
             subprocess.run(cmd, check=True, env=env, cwd=tmp)
-            times.append(time.perf_counter() - start)
+            if i >= 0:
+                times.append(time.perf_counter() - start)
     return times
 
 
@@ -142,14 +148,17 @@ def bench(path: Path, fmu_dir: Path, repeat: int, skip_cli: bool) -> None:
     print(f"  robot FMU calls           {spread(plant)}  {share(plant, wall)}"
           + (f"  ({share(plant, statistics.median(cli))} of the CLI run)" if cli else ""))
     print(f"  master (the rest)         {spread(master)}  {share(master, wall)}")
-    num_ctrl, num_plant = [], []
+    num_build, num_ctrl, num_plant = [], [], []
     for _ in range(repeat):
-        stats = run_python(scenario)
+        start = time.perf_counter()
+        objects = build_objects(scenario)  # what the FMUs build when instantiated and initialised
+        num_build.append(time.perf_counter() - start)
+        stats = run_python(scenario, objects=objects)
         num_ctrl.append(stats.controller_time)
         num_plant.append(stats.plant_time)
-    overhead = wall - statistics.median(num_ctrl) - statistics.median(num_plant)
-    print(f"numerics (Python engine)    controller.evaluate {spread(num_ctrl)}, "
-          f"Robot.do_step {spread(num_plant)}")
+    overhead = wall - sum(statistics.median(v) for v in (num_build, num_ctrl, num_plant))
+    print(f"numerics (Python engine)    building the objects {spread(num_build)}, "
+          f"controller.evaluate {spread(num_ctrl)}, Robot.do_step {spread(num_plant)}")
     print(f"  FMI and master overhead   {overhead:.3f} s  {100 * overhead / wall:4.1f} % of the run")
     assert columns is not None
     inputs = controller_inputs(scenario, columns)
@@ -172,6 +181,7 @@ def main() -> None:
     parser.add_argument("--fmu-dir", type=Path, default=ROOT / "build" / "fmus")
     parser.add_argument("--skip-cli", action="store_true", help="no CLI runs (in-process figures only)")
     args = parser.parse_args()
+    sys.dont_write_bytecode = False  # the FMUs' modules, imported in this process (see above)
     args.scenario = [p.resolve() for p in args.scenario]  # the CLI runs in a temporary folder
     scenarios = [load_scenario(p) for p in args.scenario]
     build(fmus_needed(scenarios), args.fmu_dir, log=lambda _msg: None)

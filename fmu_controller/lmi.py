@@ -29,18 +29,59 @@ the full problem with cvxpy, as an independent cross-check and for the benchmark
 
 from __future__ import annotations
 
+import importlib.machinery
+import importlib.util
 import math
+import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import clarabel
 import numpy as np
-import scipy.linalg.cython_lapack  # noqa: F401  (Clarabel's LAPACK, see below)
 
 from fmu_controller.linearisation import ErrorModel
 
-# Clarabel takes LAPACK from scipy.linalg.cython_lapack at its first PSD solve; importing
-# it with this module keeps that (~0.2 s) out of the first sampling instant.
+
+def load_solver_lapack() -> None:
+    """Load the two modules through which Clarabel reaches LAPACK and BLAS,
+    ``scipy.linalg.cython_lapack`` and ``scipy.linalg.cython_blas``, without the package
+    ``scipy.linalg`` around them.
+
+    Clarabel imports them at its first PSD solve. Importing them the usual way imports
+    ``scipy.linalg`` whole first, which takes about 0.13 s here (its array-API layer pulls in
+    ``numpy.f2py`` and ``numpy.testing``); the two extension modules alone take about 0.03 s.
+    Registered in ``sys.modules`` under their own names, they are what Clarabel's import
+    finds, and what a later ``import scipy.linalg`` uses. If anything is unusual (scipy.linalg
+    already loaded, a file not where scipy keeps it), the usual import is done instead.
+    """
+    names = [f"scipy.linalg.{leaf}" for leaf in ("cython_blas", "cython_lapack")]
+    if "scipy.linalg" in sys.modules or all(name in sys.modules for name in names):
+        return
+    try:
+        spec = importlib.util.find_spec("scipy")
+        folder = Path(next(iter(spec.submodule_search_locations))) / "linalg"  # type: ignore[union-attr]
+        files = {}
+        for name in names:
+            leaf = name.rsplit(".", 1)[1]
+            files[name] = next(folder / (leaf + suffix) for suffix in importlib.machinery.EXTENSION_SUFFIXES
+                               if (folder / (leaf + suffix)).is_file())
+        for name, path in files.items():
+            module_spec = importlib.util.spec_from_file_location(name, path)
+            module = importlib.util.module_from_spec(module_spec)  # type: ignore[arg-type]
+            sys.modules[name] = module
+            try:
+                module_spec.loader.exec_module(module)  # type: ignore[union-attr]
+            except BaseException:
+                del sys.modules[name]
+                raise
+    except Exception:
+        for name in names:
+            importlib.import_module(name)
+
+
+# at import, so that the first sampling instant does not pay for it
+load_solver_lapack()
 
 #: Clarabel settings shared by the controller and the cvxpy cross-check, chosen by
 #: measurement on the paper's run (every instance solved again with each candidate,
@@ -52,7 +93,10 @@ from fmu_controller.linearisation import ErrorModel
 #:    without the compact form takes 16 interior-point iterations instead of 17 (the
 #:    controller's own form turns decomposition off, see :data:`_REUSE_SETTINGS`);
 #:  - tolerances of 1e-9, tighter than Clarabel's 1e-8 defaults, so that the eigenvalue check
-#:    with margin δ passes on the returned point.
+#:    with margin δ passes on the returned point. Gap tolerances of 1e-8 would save 5 % per
+#:    solve, but make the closed loop sensitive to round-off: where ε > 0 the gain follows
+#:    the least r closely. (tests/test_user_plant.py: a user's robot FMU equal to WMRPlant
+#:    up to round-off ends 3e-11 m from it at 1e-9, 1.25e-6 m at 1e-8.)
 CLARABEL_SETTINGS: dict[str, float | int | bool | str] = {
     "tol_gap_abs": 1e-9,
     "tol_gap_rel": 1e-9,

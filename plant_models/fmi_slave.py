@@ -82,6 +82,8 @@ class GuardedSlave(Fmi2Slave):
         self.initialized = False
         self.terminated = False
         self.fault: str | None = None
+        self._real_getters: dict[int, Callable[[], float]] | None = None  # by value reference
+        self._real_setters: dict[int, Callable[[float], None]] = {}
 
     # -- declaring variables -------------------------------------------------
     def _add(
@@ -272,7 +274,28 @@ class GuardedSlave(Fmi2Slave):
 
     def get_real(self, vrs: list[int]) -> list[float]:
         self._refresh_safely()
-        return super().get_real(vrs)
+        getters = self._real_accessors()
+        try:
+            return [float(getters[vr]()) for vr in vrs]
+        except KeyError as exc:  # as pythonfmu's own get_real: not a Real
+            raise TypeError(f"Variable with valueReference={exc.args[0]} is not of type Real!") from None
+
+    def set_real(self, vrs: list[int], values: list[float]) -> None:
+        getters, setters = self._real_accessors(), self._real_setters
+        for vr, value in zip(vrs, values, strict=True):
+            if vr not in setters:  # a TypeError, as pythonfmu's own set_real raises
+                what = "cannot be set" if vr in getters else "is not of type Real!"
+                raise TypeError(f"Variable with valueReference={vr} {what}")
+            setters[vr](value)
+
+    def _real_accessors(self) -> dict[int, Callable[[], float]]:
+        """The getters of the Real variables by value reference (and the setters, in
+        ``_real_setters``), collected at the first call: the variables are all declared by then."""
+        if self._real_getters is None:
+            reals = {vr: var for vr, var in self.vars.items() if isinstance(var, Real)}
+            self._real_setters = {vr: var.setter for vr, var in reals.items() if var.setter is not None}
+            self._real_getters = {vr: var.getter for vr, var in reals.items()}
+        return self._real_getters
 
     def get_integer(self, vrs: list[int]) -> list[int]:
         self._refresh_safely()

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+import textwrap
 from dataclasses import replace
 from pathlib import Path
 
@@ -156,7 +159,7 @@ def test_unpack_gives_a_symmetric_q_from_its_upper_triangle() -> None:
 
 @pytest.fixture(scope="module")
 def cvx_lmi(lmi: HinfLMI) -> CvxpyHinfLMI:
-    return CvxpyHinfLMI(lmi.model, lmi.r_c, lmi.q1, lmi.q2, lmi.margin, lmi.check_tol)
+    return CvxpyHinfLMI(lmi.model, lmi.r_c, lmi.q1, lmi.q2, lmi.margin, lmi.check_tol, 1e-10)  # the reference
 
 
 def _objective(lmi: HinfLMI, data: LMIData, sol: LMISolution) -> float:
@@ -165,8 +168,9 @@ def _objective(lmi: HinfLMI, data: LMIData, sol: LMISolution) -> float:
 
 @pytest.mark.parametrize("t", [0.0, 3.0, 9.0])
 def test_direct_form_and_cvxpy_form_have_the_same_optimum(lmi: HinfLMI, cvx_lmi: CvxpyHinfLMI, t: float) -> None:  # noqa: E501
-    """The solver's reduced form (no Q ≻ 0 cone, (12e) as r ≤ dissipation) against the full
-    statement of (31) in cvxpy: same status, same optimal cost, both pass the check of (31)."""
+    """The solver's reduced form (no Q ≻ 0 cone, (12e) as r ≤ dissipation, (12b) split) against
+    the full statement of (31) in cvxpy, solved to 1e-10: same status, same optimal cost to
+    1e-6, both pass the check of (31)."""
     x_e = np.array([0.05, -0.1, 0.1, 0.05, -0.05])
     free = lmi.solve(data_at(t, x_e, r_max=None))
     cases = [
@@ -194,9 +198,9 @@ def test_direct_and_cvxpy_forms_give_the_same_closed_loop() -> None:
     statement of (31) in cvxpy, solved 10× tighter (1e-10) than the controller: at 1e-9 it
     stops up to 2.5e-6 above the least r that the direct form finds, every LMI holding.
     Measured on the paper's run against it: |Δx| ≤ 3.2e-6 m, |Δy| ≤ 4.7e-6 m,
-    |Δφ| ≤ 6.8e-6 rad, |Δτ| ≤ 2.6e-4 N·m over 25 s; asserted with 2× headroom or more, over
-    the first 25 s (transient, disturbance and recovery), with the same status bits at
-    every sampling instant."""
+    |Δφ| ≤ 6.8e-6 rad, |Δτ| ≤ 2.6e-4 N·m over 50 s (all in the first 25 s); asserted with
+    2× headroom or more, over the first 25 s (transient, disturbance and recovery), with
+    the same status bits at every sampling instant."""
     from cosim.engine import build_objects, run_python
     from cosim.results import COLUMNS
     from cosim.scenario import load_scenario
@@ -218,3 +222,31 @@ def test_direct_and_cvxpy_forms_give_the_same_closed_loop() -> None:
                       ("controller.tau1", 1e-3), ("controller.tau2", 1e-3)):
         assert np.max(np.abs(a[:, col[name]] - b[:, col[name]])) <= tol, name
     assert [r.status for r in rec_a] == [r.status for r in rec_b]
+
+
+def test_the_solver_reaches_lapack_without_loading_scipy_linalg() -> None:
+    """Clarabel's LAPACK and BLAS modules are loaded alone (scipy.linalg whole costs ~0.13 s at
+    start-up); the solver works with them, and a later ``import scipy.linalg`` works and shares
+    the same module objects."""
+    script = textwrap.dedent(
+        """
+        import importlib, sys
+        from fmu_controller.linearisation import ErrorModel, state_matrix
+        from fmu_controller.lmi import HinfLMI, LMIData
+        from fmu_controller.reference import EightReference
+        from plant_models import RobotParameters
+        P = RobotParameters()
+        lmi = HinfLMI(ErrorModel.from_parameters(P, (2, 2, 0.7, 0.5, 0.5)), 1.0, 2.0, 1.0, 1e-6, 1e-7)
+        xi_d, u_d = EightReference(P).at(3.0)
+        data = LMIData(state_matrix(xi_d), [0.01, -0.02, 0.01, 0.0, 0.01], 4.0 - abs(u_d), None, 1.0)
+        sol = lmi.solve(data)
+        print(sol.status, lmi.check_solution(data, sol) == [], "scipy.linalg" in sys.modules)
+        import scipy.linalg
+        name = "scipy.linalg.cython_lapack"
+        same = importlib.import_module(name) is sys.modules[name]
+        print(same, float(scipy.linalg.solve([[2.0]], [4.0])[0]))
+        """
+    )
+    proc = subprocess.run([sys.executable, "-c", script], cwd=Path(__file__).resolve().parent.parent,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.stdout.split() == ["optimal", "True", "False", "True", "2.0"], proc.stderr[-2000:]

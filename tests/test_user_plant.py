@@ -28,7 +28,7 @@ from cosim.system import recorded_columns, run_fmu
 from tests.fmu_support import built_fmus  # noqa: F401 - the session fixture
 
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "user_plant"
-#: |FrictionRobot without friction − WMRPlant| of x and y [m] (measured 2.6e-7, 2.4e-7).
+#: |FrictionRobot without friction − WMRPlant| of x and y [m] (measured 3.0e-11, 3.1e-12).
 SAME_ROBOT = 1e-6
 #: What the friction moves the robot at least [m] (measured 39 mm in x).
 FRICTION_SHOWS = 0.01
