@@ -370,15 +370,17 @@ class _ConicForm:
     −(L0 + T vec(A_k)) with T (nnz, 25). The vector b is affine in (x_e, u_max², r_max,
     dissipation) and does not depend on A_k: b = b0 + J p.
 
-    The Clarabel solver is made at the first solve and updated with the new A and b at the
-    next ones, which skips its set-up. With the settings of :data:`_REUSE_SETTINGS` an
-    updated solver returns bitwise what a new one would.
+    The Clarabel solver is made with the form (its set-up, ~0.4 ms, is not paid at the first
+    instant) and updated with the new A and b at each solve. With the settings of
+    :data:`_REUSE_SETTINGS` an updated solver returns bitwise what a new one would.
     """
 
     def __init__(
-        self, lmi: HinfLMI, with_12e: bool, bounded: bool, psd_map: tuple[np.ndarray, list[np.ndarray]]
+        self, lmi: HinfLMI, with_12e: bool, bounded: bool, psd_map: tuple[np.ndarray, list[np.ndarray]],
+        settings: clarabel.DefaultSettings,
     ) -> None:
         self.lmi = lmi
+        self.settings = settings
         self.bounded, self.with_12e = bounded, with_12e
         self.n_vars = n = lmi.form.n_vars
         n_rows = int(bounded) + int(with_12e)
@@ -411,6 +413,7 @@ class _ConicForm:
         self.J = np.stack([self._stack(self._data(base, unit[k]), zero) - self.b0 for k in range(9)], axis=1)
         self._P = _CscMatrix((n, n), np.zeros(0), np.zeros(0, np.int64), np.zeros(n + 1, np.int64))  # P = 0
         self._solver: clarabel.DefaultSolver | None = None
+        self._new_solver(self.matrix(np.zeros((5, 5))), self.b0)  # its set-up now, not at the first instant
 
     def _data(self, base: LMIData, p: np.ndarray) -> LMIData:
         """LMIData with (x_e, u_max², r_max, dissipation) = p (9,)."""
@@ -440,16 +443,20 @@ class _ConicForm:
         """The constraint matrix of Clarabel's form for the state matrix A_k."""
         return _CscMatrix((self.m, self.n_vars), self.values(A), self.indices, self.indptr)
 
-    def solve(self, data: LMIData, settings: clarabel.DefaultSettings) -> clarabel.DefaultSolution:
+    def _new_solver(self, A: _CscMatrix, b: np.ndarray) -> clarabel.DefaultSolver:
+        self._solver = clarabel.DefaultSolver(self._P, self.c, A, b, self.cones, self.settings)
+        return self._solver
+
+    def solve(self, data: LMIData) -> clarabel.DefaultSolution:
         """Clarabel's solution of this problem for the data of one instant."""
         b = self.constant(data)
         try:
             if self._solver is None:
-                A = self.matrix(data.A)
-                self._solver = clarabel.DefaultSolver(self._P, self.c, A, b, self.cones, settings)
+                solver = self._new_solver(self.matrix(data.A), b)
             else:
-                self._solver.update(A=self.values(data.A), b=b)
-            return self._solver.solve()
+                solver = self._solver
+                solver.update(A=self.values(data.A), b=b)
+            return solver.solve()
         except BaseException:
             self._solver = None  # never reuse a solver that failed
             raise
@@ -484,23 +491,23 @@ class HinfLMI:
         self.r_c, self.q1, self.q2 = r_c, q1, q2
         self.margin, self.check_tol = margin, check_tol
         self.form = _SolverForm(model.B1)
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        for key, value in {**CLARABEL_SETTINGS, **_REUSE_SETTINGS}.items():
+            setattr(settings, key, value)
         psd_map = self.form.linear_map(self)
         self._forms = {
-            (with_12e, bounded): _ConicForm(self, with_12e, bounded, psd_map)
+            (with_12e, bounded): _ConicForm(self, with_12e, bounded, psd_map, settings)
             for with_12e in (False, True)
             for bounded in (False, True)
         }
-        self._settings = clarabel.DefaultSettings()
-        self._settings.verbose = False
-        for key, value in {**CLARABEL_SETTINGS, **_REUSE_SETTINGS}.items():
-            setattr(self._settings, key, value)
 
     def solve(self, data: LMIData) -> LMISolution:
         """Solve (31) (``data.r_max`` given) or the least-r problem (``r_max`` None)."""
         form = self._forms[(data.dissipation is not None, data.r_max is not None)]
         start = time.perf_counter()
         try:
-            result = form.solve(data, self._settings)
+            result = form.solve(data)
         except (KeyboardInterrupt, SystemExit, GeneratorExit):
             raise
         except BaseException as exc:  # anything, a Rust panic included (a BaseException): a

@@ -194,9 +194,11 @@ class MovingHorizonHinf:
         first = self.P is None
         v_prev = None if self.P is None else float(x_e @ self.P @ x_e)  # x_eᵀ P_{k−1} x_e
         dissipation = None if v_prev is None else self.p0 - self.p + v_prev  # (12e)
-        # ε = 0 is likely infeasible when the last instant needed ε > 0, or when x_e left the
-        # last ellipsoid x_eᵀ P_{k−1} x_e ≤ r_c (Fig. 5: the ratio exceeds 1 where ε > 0)
-        least_first = bool(self.sample_status & Status.RELAXED) or (
+        # the least r first where ε = 0 is likely infeasible: the last instant needed ε > 0, or
+        # x_e left the last ellipsoid x_eᵀ P_{k−1} x_e ≤ r_c (Fig. 5: the ratio exceeds 1 where
+        # ε > 0); and at the first instant, with nothing to go by, so that no instant but a
+        # restart takes more than two solves
+        least_first = first or bool(self.sample_status & Status.RELAXED) or (
             v_prev is not None and v_prev > self.config.r_c
         )
         accepted, data, eps, solutions = self._solve(A, x_e, u_max, dissipation, least_first)
