@@ -121,6 +121,9 @@ class ControllerSlave(GuardedSlave):
             self._controller = self.make_controller()
         return self._controller
 
+    def prepare(self) -> None:
+        self.controller  # noqa: B018  (built here: its set-up is not the first instant's latency)
+
     def invalidate(self) -> None:
         self._controller = None
         self._output = None

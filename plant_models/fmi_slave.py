@@ -61,6 +61,7 @@ class GuardedSlave(Fmi2Slave):
 
     Subclasses declare variables with :meth:`add_input`, :meth:`add_parameter`,
     :meth:`add_output`, and implement :meth:`advance` (the step), and optionally
+    :meth:`prepare` (build the model once the parameters are final),
     :meth:`refresh` (outputs that depend on inputs at the same instant),
     :meth:`snapshot` / :meth:`restore` (the model's state) and :meth:`invalidate`
     (forget objects built from parameters).
@@ -268,6 +269,10 @@ class GuardedSlave(Fmi2Slave):
     def exit_initialization_mode(self) -> None:
         if not self.terminated:
             self.initialized = True
+            try:  # the parameters are final: build the model now, not at the first step
+                self.prepare()
+            except Exception as exc:  # never into the host: log, and the steps are discarded
+                self.refuse(f"building the model failed: {type(exc).__name__}: {exc}")
 
     def terminate(self) -> None:
         self.terminated = True
@@ -373,6 +378,9 @@ class GuardedSlave(Fmi2Slave):
     def advance(self, t: float, h: float) -> str | None:
         """Advance the model from t by h [s]; return None, or why the step is discarded."""
         raise NotImplementedError
+
+    def prepare(self) -> None:
+        """Build what the parameters determine (at fmi2ExitInitializationMode)."""
 
     def refresh(self) -> None:
         """Bring the outputs up to date with the inputs at ``self.time``."""

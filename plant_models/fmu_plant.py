@@ -82,6 +82,9 @@ class WMRPlant(GuardedSlave):
         self._robot = None
         self._inputs = None
 
+    def prepare(self) -> None:
+        self.robot  # noqa: B018  (built with the final parameters)
+
     def retune(self, name: str) -> None:
         self.robot.params = self.parameters_now()  # m, I or tau_max, from the next step on
 
