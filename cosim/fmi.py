@@ -16,8 +16,11 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import hashlib
+import os
+import re
 import shutil
 import tempfile
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,13 +39,20 @@ from fmpy.model_description import ModelDescription, ScalarVariable
 STATUS_NAMES = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 
 
+#: The extracted copies of other builds of an FMU that no process has used for this long
+#: are removed when a build is extracted [s].
+STALE_AFTER = 24 * 3600.0
+
+
 def extracted(path: Path) -> str:
     """The FMU extracted once into ``<its folder>/.extracted/<name>-<content hash>/``.
 
     Kept, not deleted after use: pythonfmu FMUs of one build share their vendored package
     in the interpreter's module table, imported from the folder of the first one loaded,
     so those folders must outlive every instance of the process. Keyed by content, a
-    rebuilt FMU gets a new folder.
+    rebuilt FMU gets a new folder; each use marks its folder as used (its modification
+    time), and the folders of other builds of the same FMU unused for :data:`STALE_AFTER`
+    are removed.
     """
     path = path.resolve()
     digest = hashlib.sha256(path.read_bytes()).hexdigest()[:12]
@@ -60,7 +70,21 @@ def extracted(path: Path) -> str:
             partial.rename(target)
         except OSError:  # another process got there first
             shutil.rmtree(partial, ignore_errors=True)
+    with contextlib.suppress(OSError):
+        os.utime(target)  # used now
+    _prune(cache, path.stem, target)
     return str(target)
+
+
+def _prune(cache: Path, stem: str, keep: Path) -> None:
+    """Remove the extracted folders of other builds of ``stem`` unused for STALE_AFTER."""
+    name = re.compile(re.escape(stem) + r"-[0-9a-f]{12}")
+    now = time.time()
+    for folder in cache.iterdir():
+        with contextlib.suppress(OSError):
+            if (folder != keep and name.fullmatch(folder.name) and folder.is_dir()
+                    and now - folder.stat().st_mtime > STALE_AFTER):
+                shutil.rmtree(folder, ignore_errors=True)
 
 
 @dataclass(frozen=True)

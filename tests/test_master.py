@@ -14,6 +14,7 @@ import os
 import subprocess
 import sys
 import textwrap
+import time
 from collections import Counter
 from pathlib import Path
 
@@ -138,3 +139,25 @@ def test_calls_on_a_freed_instance_are_refused_before_they_reach_the_fmu(built_f
         with pytest.raises(RuntimeError, match=r"freed.*not instantiated"):
             call()
     slave.free()  # twice is harmless
+
+
+def test_extracted_copies_of_old_builds_are_pruned(built_fmus: dict[str, Path], tmp_path: Path) -> None:  # noqa: F811
+    """Each build of an FMU is extracted once beside it; folders of other builds of the same FMU
+    unused for a day go, recent ones and other FMUs' stay."""
+    from cosim.fmi import STALE_AFTER, extracted
+
+    fmu = tmp_path / "WMRPlant.fmu"
+    fmu.write_bytes(built_fmus["WMRPlant"].read_bytes())
+    cache = tmp_path / ".extracted"
+    cache.mkdir()
+    old, recent = cache / "WMRPlant-0123456789ab", cache / "WMRPlant-ba9876543210"
+    other = cache / "Other-0123456789ab"
+    for folder in (old, recent, other):
+        folder.mkdir()
+    past = time.time() - STALE_AFTER - 60
+    for folder in (old, other):
+        os.utime(folder, (past, past))
+    target = Path(extracted(fmu))
+    assert target.parent == cache and (target / "modelDescription.xml").is_file()
+    assert not old.exists() and recent.is_dir() and other.is_dir()
+    assert Path(extracted(fmu)) == target  # the same build: the same folder, extracted once
