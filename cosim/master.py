@@ -156,8 +156,9 @@ class Execution:
     What a communication point does depends only on which slaves are due; for each such set
     a plan is made once (:class:`_Plan`): the batched reads in dependency order, and the
     recorded outputs still to read at the end. A read for a connection also takes the
-    slave's recorded outputs whose inputs are all written by then (none is written later at
-    that point), so that a slave whose outputs nothing due feeds back into is read once.
+    slave's recorded outputs that depend on none of its inputs written by a read at that
+    level or a later one (held values and manipulated unconnected inputs are written
+    before any read), so that a slave that nothing due feeds is read once.
     Writes into inputs wait until the slave's outputs that depend on them are read, or
     until its step, so that a slave gets one fmi2SetReal where the levels would make
     several; parameters (events on tunable ones) are set at once.
@@ -243,7 +244,9 @@ class Execution:
                 by_source.setdefault(c.source, []).append(c)
             for source, conns in by_source.items():
                 deps = self._depends[source]
-                later = {c.input for rest in feeding[i + 1 :] for c in rest if c.target == source}
+                # its inputs written by reads at this level or a later one (at this level, a
+                # read of another slave may come after this one)
+                later = {c.input for rest in feeding[i:] for c in rest if c.target == source}
                 outputs = list(dict.fromkeys(c.output for c in conns))
                 outputs += [
                     v for v in self._outputs_read[source]

@@ -29,59 +29,17 @@ the full problem with cvxpy, as an independent cross-check and for the benchmark
 
 from __future__ import annotations
 
-import importlib.machinery
-import importlib.util
 import math
-import sys
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import clarabel
 import numpy as np
 
+from fmu_controller import solver_lapack
 from fmu_controller.linearisation import ErrorModel
 
-
-def load_solver_lapack() -> None:
-    """Load the two modules through which Clarabel reaches LAPACK and BLAS,
-    ``scipy.linalg.cython_lapack`` and ``scipy.linalg.cython_blas``, without the package
-    ``scipy.linalg`` around them.
-
-    Clarabel imports them at its first PSD solve. Importing them the usual way imports
-    ``scipy.linalg`` whole first, which takes about 0.13 s here (its array-API layer pulls in
-    ``numpy.f2py`` and ``numpy.testing``); the two extension modules alone take about 0.03 s.
-    Registered in ``sys.modules`` under their own names, they are what Clarabel's import
-    finds, and what a later ``import scipy.linalg`` uses. If anything is unusual (scipy.linalg
-    already loaded, a file not where scipy keeps it), the usual import is done instead.
-    """
-    names = [f"scipy.linalg.{leaf}" for leaf in ("cython_blas", "cython_lapack")]
-    if "scipy.linalg" in sys.modules or all(name in sys.modules for name in names):
-        return
-    try:
-        spec = importlib.util.find_spec("scipy")
-        folder = Path(next(iter(spec.submodule_search_locations))) / "linalg"  # type: ignore[union-attr]
-        files = {}
-        for name in names:
-            leaf = name.rsplit(".", 1)[1]
-            files[name] = next(folder / (leaf + suffix) for suffix in importlib.machinery.EXTENSION_SUFFIXES
-                               if (folder / (leaf + suffix)).is_file())
-        for name, path in files.items():
-            module_spec = importlib.util.spec_from_file_location(name, path)
-            module = importlib.util.module_from_spec(module_spec)  # type: ignore[arg-type]
-            sys.modules[name] = module
-            try:
-                module_spec.loader.exec_module(module)  # type: ignore[union-attr]
-            except BaseException:
-                del sys.modules[name]
-                raise
-    except Exception:
-        for name in names:
-            importlib.import_module(name)
-
-
-# at import, so that the first sampling instant does not pay for it
-load_solver_lapack()
+solver_lapack.load()  # at import: Clarabel's LAPACK, without scipy.linalg (see that module)
 
 #: Clarabel settings shared by the controller and the cvxpy cross-check, chosen by
 #: measurement on the paper's run (every instance solved again with each candidate,
@@ -413,7 +371,12 @@ class _ConicForm:
         self.J = np.stack([self._stack(self._data(base, unit[k]), zero) - self.b0 for k in range(9)], axis=1)
         self._P = _CscMatrix((n, n), np.zeros(0), np.zeros(0, np.int64), np.zeros(n + 1, np.int64))  # P = 0
         self._solver: clarabel.DefaultSolver | None = None
-        self._new_solver(self.matrix(np.zeros((5, 5))), self.b0)  # its set-up now, not at the first instant
+        try:  # its set-up now, not at the first instant; should it fail, solve() makes one
+            self._new_solver(self.matrix(np.zeros((5, 5))), self.b0)
+        except (KeyboardInterrupt, SystemExit, GeneratorExit):
+            raise
+        except BaseException:  # a Rust panic included
+            self._solver = None
 
     def _data(self, base: LMIData, p: np.ndarray) -> LMIData:
         """LMIData with (x_e, u_max², r_max, dissipation) = p (9,)."""
@@ -479,6 +442,9 @@ _REUSE_SETTINGS: dict[str, float | int | bool | str] = {
 class HinfLMI:
     """The problem (31) for a fixed error model, built once, solved per instant.
 
+    Not thread-safe: each problem kind keeps one Clarabel solver, updated and solved in
+    turn, so one instance serves one controller.
+
     Args:
         model: B1, B2, C of the error model (7).
         r_c: ellipsoid level r_c.  q1, q2: cost weights of (31).
@@ -490,13 +456,17 @@ class HinfLMI:
         self.model = model
         self.r_c, self.q1, self.q2 = r_c, q1, q2
         self.margin, self.check_tol = margin, check_tol
-        self.form = _SolverForm(model.B1)
+        self._forms = self._build_forms()
+
+    def _build_forms(self) -> dict[tuple[bool, bool], _ConicForm]:
+        """The four problems (with (12e) or not, r bounded or not) in the solver's form."""
+        self.form = _SolverForm(self.model.B1)
         settings = clarabel.DefaultSettings()
         settings.verbose = False
         for key, value in {**CLARABEL_SETTINGS, **_REUSE_SETTINGS}.items():
             setattr(settings, key, value)
         psd_map = self.form.linear_map(self)
-        self._forms = {
+        return {
             (with_12e, bounded): _ConicForm(self, with_12e, bounded, psd_map, settings)
             for with_12e in (False, True)
             for bounded in (False, True)

@@ -57,6 +57,9 @@ class CvxpyHinfLMI(HinfLMI):
             for bounded in (False, True)
         }
 
+    def _build_forms(self) -> dict:
+        return {}  # this class solves its own cvxpy problems, not the direct form
+
     def _build(self, with_12e: bool, bounded: bool) -> cp.Problem:
         Q, Y, g, r = self.Q, self.Y, self.g, self.r
         B1, B2, C = self.model.B1, self.model.B2, self.model.C

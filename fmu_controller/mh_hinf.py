@@ -134,13 +134,10 @@ class MovingHorizonHinf:
         return False
 
     # -- Algorithm 1 -----------------------------------------------------------
-    def u_max(self, t_k: float) -> np.ndarray:
-        """u_jk,max of (13): min over [t_k, t_k + Ts] of tau_max − |u_d,j(t)|, (2,) [N·m]."""
-        return self._interval(t_k)[2]
-
     def _interval(self, t_k: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """ξ_d(t_k) (5,), u_d(t_k) (2,) and u_jk,max of (13) (2,), from one evaluation of the
-        reference on the grid of (13) over [t_k, t_k + Ts], whose first point is t_k."""
+        """ξ_d(t_k) (5,), u_d(t_k) (2,) [N·m] and u_jk,max of (13), min over [t_k, t_k + Ts] of
+        tau_max − |u_d,j(t)| (2,) [N·m], from one evaluation of the reference on the grid of
+        (13), whose first point is t_k."""
         grid = self.reference.sample(t_k + np.linspace(0.0, self.config.Ts, self.config.umax_grid))
         return grid.xi_d[0], grid.u_d[0], self.config.tau_max - np.abs(grid.u_d).max(axis=0)
 
@@ -196,8 +193,8 @@ class MovingHorizonHinf:
         dissipation = None if v_prev is None else self.p0 - self.p + v_prev  # (12e)
         # the least r first where ε = 0 is likely infeasible: the last instant needed ε > 0, or
         # x_e left the last ellipsoid x_eᵀ P_{k−1} x_e ≤ r_c (Fig. 5: the ratio exceeds 1 where
-        # ε > 0); and at the first instant, with nothing to go by, so that no instant but a
-        # restart takes more than two solves
+        # ε > 0); and at the first instant, with nothing to go by (the paper's t = 0 then
+        # takes two solves, not three)
         least_first = first or bool(self.sample_status & Status.RELAXED) or (
             v_prev is not None and v_prev > self.config.r_c
         )

@@ -271,7 +271,9 @@ class GuardedSlave(Fmi2Slave):
             self.initialized = True
             try:  # the parameters are final: build the model now, not at the first step
                 self.prepare()
-            except Exception as exc:  # never into the host: log, and the steps are discarded
+            except (KeyboardInterrupt, SystemExit, GeneratorExit):
+                raise
+            except BaseException as exc:  # never into the host (a Rust panic included): log, refuse
                 self.refuse(f"building the model failed: {type(exc).__name__}: {exc}")
 
     def terminate(self) -> None:
@@ -292,6 +294,10 @@ class GuardedSlave(Fmi2Slave):
                 what = "cannot be set" if vr in getters else "is not of type Real!"
                 raise TypeError(f"Variable with valueReference={vr} {what}")
             setters[vr](value)
+
+    def register_variable(self, var: Any, nested: bool = True) -> None:
+        super().register_variable(var, nested=nested)
+        self._real_getters = None  # collected again at the next get or set
 
     def _real_accessors(self) -> dict[int, Callable[[], float]]:
         """The getters of the Real variables by value reference (and the setters, in

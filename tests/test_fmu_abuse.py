@@ -118,3 +118,32 @@ def test_absurd_torque_is_saturated_by_the_robot(built_fmus):
             assert s.do_step(k * 0.01, 0.01) == OK
         state = s.get_many(["x", "y", "phi", "v", "omega"])
         assert np.all(np.isfinite(state))
+
+
+class _Panic(BaseException):
+    """What a Rust panic inside a compiled solver raises in Python (pyo3's PanicException)."""
+
+
+@pytest.mark.parametrize("error", [RuntimeError("no model"), _Panic("solver set-up panicked")])
+def test_a_model_that_cannot_be_built_is_refused_at_initialisation(error: BaseException) -> None:
+    """GuardedSlave builds its model at fmi2ExitInitializationMode; if that fails (with any
+    exception, a panic included), the call still returns and every step is discarded, saying why."""
+    from plant_models.fmi_slave import GuardedSlave
+
+    class Unbuildable(GuardedSlave):
+        def __init__(self, **kwargs) -> None:
+            super().__init__(**kwargs)
+            self.add_input("u", 0.0, "1", "an input")
+
+        def prepare(self) -> None:
+            raise error
+
+        def advance(self, t: float, h: float) -> str | None:
+            return None
+
+    slave = Unbuildable(instance_name="unbuildable")
+    slave.setup_experiment(0.0)
+    slave.enter_initialization_mode()
+    slave.exit_initialization_mode()  # does not raise into the host
+    assert slave.fault == f"building the model failed: {type(error).__name__}: {error}"
+    assert slave.do_step(0.0, 0.1) is False and slave.do_step(0.1, 0.1) is False

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from fmu_controller.linearisation import ErrorModel, state_matrix
-from fmu_controller.lmi import HinfLMI, LMIData, LMISolution, unpack
+from fmu_controller.lmi import HinfLMI, LMIData, LMISolution, lmi_matrices, unpack
 from fmu_controller.lmi_cvxpy import CvxpyHinfLMI
 from fmu_controller.reference import EightReference
 from plant_models import RobotParameters
@@ -124,6 +124,38 @@ def test_split_of_12b_is_exact_at_the_solution(lmi: HinfLMI) -> None:
     assert start == s.size
 
 
+@pytest.mark.parametrize(
+    "B1",
+    [
+        ErrorModel.from_parameters(P, (1, 1, 1, 1, 1)).B1,  # (8): each channel on its own state
+        np.array([[0, 0], [0, 0], [0, 0], [1.0, 0.5], [0, 2.0]]),  # channels sharing a state
+        np.array([[0, 0], [0, 0], [0, 0], [1.0, 0], [0, 0]]),  # a channel acting on nothing
+        np.array([[0.3, 0], [0, 0], [0, 0], [1.0, 0], [0, 2.0]]),  # a channel on two states
+    ],
+)
+def test_the_blocks_of_the_split_add_up_to_12b(B1: np.ndarray) -> None:
+    """For any B1 and any point, the solver's blocks for (12b), embedded where they belong in
+    the 12×12 matrix, sum to −(12b) − δ I: the split is exact, whatever the split variables."""
+    base = ErrorModel.from_parameters(P, (2, 2, 0.7, 0.5, 0.5))
+    lmi = HinfLMI(ErrorModel(B1=B1, B2=base.B2, C=base.C), 1.0, 2.0, 1.0, 1e-6, 1e-7)
+    rng = np.random.default_rng(11)
+    data = LMIData(rng.normal(size=(5, 5)), rng.normal(size=5), 1.0 + rng.random(2), None, 0.7)
+    z = rng.normal(size=lmi.form.n_vars)
+    s = lmi._forms[(False, True)]._stack(data, z)
+    total, start = np.zeros((12, 12)), 1  # after the row r_max − r
+    indices = [idx for _, idx in lmi.form.parts] + [list(range(5)) + list(range(7, 12))]
+    for n, idx in zip(lmi.form.sizes, indices, strict=False):  # the (12b) blocks come first
+        k = n * (n + 1) // 2
+        i, j, scale = _svec_layout(n)
+        block = np.zeros((n, n))
+        block[i, j] = s[start:start + k] / scale
+        total[np.ix_(idx, idx)] += block + np.triu(block, 1).T
+        start += k
+    Q, Y, g, r = unpack(z)
+    N = -lmi_matrices(lmi.model, lmi.r_c, data, Q, Y, g, r)["12b"] - lmi.margin * np.eye(12)
+    assert np.allclose(total, N, atol=1e-12)
+
+
 def _svec_layout(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Row, column and scale of each entry of Clarabel's PSD triangle (upper, by columns)."""
     i, j = np.array([(i, j) for j in range(n) for i in range(j + 1)]).T
@@ -143,7 +175,10 @@ def test_a_reused_solver_gives_what_a_new_one_gives() -> None:
     for data, a in zip(reversed(cases), reversed(first), strict=True):
         again = reused.solve(data)
         fresh = HinfLMI(em, 1.0, 2.0, 1.0, 1e-6, 1e-7).solve(data)
-        for b in (again, fresh):
+        direct = HinfLMI(em, 1.0, 2.0, 1.0, 1e-6, 1e-7)
+        for form in direct._forms.values():
+            form._solver = None  # made with this instance's data (as after a failure)
+        for b in (again, fresh, direct.solve(data)):
             assert (a.status, a.iterations) == (b.status, b.iterations)
             if a.ok:
                 assert np.array_equal(a.Q, b.Q) and np.array_equal(a.Y, b.Y) and (a.g, a.r) == (b.g, b.r)
@@ -226,11 +261,11 @@ def test_direct_and_cvxpy_forms_give_the_same_closed_loop() -> None:
 
 def test_the_solver_reaches_lapack_without_loading_scipy_linalg() -> None:
     """Clarabel's LAPACK and BLAS modules are loaded alone (scipy.linalg whole costs ~0.13 s at
-    start-up); the solver works with them, and a later ``import scipy.linalg`` works and shares
-    the same module objects."""
+    start-up); the solver works with them, and a later ``import scipy.linalg`` gives what a usual
+    import gives: the same module objects, bound as its attributes, and a working package."""
     script = textwrap.dedent(
         """
-        import importlib, sys
+        import sys
         from fmu_controller.linearisation import ErrorModel, state_matrix
         from fmu_controller.lmi import HinfLMI, LMIData
         from fmu_controller.reference import EightReference
@@ -242,11 +277,31 @@ def test_the_solver_reaches_lapack_without_loading_scipy_linalg() -> None:
         sol = lmi.solve(data)
         print(sol.status, lmi.check_solution(data, sol) == [], "scipy.linalg" in sys.modules)
         import scipy.linalg
-        name = "scipy.linalg.cython_lapack"
-        same = importlib.import_module(name) is sys.modules[name]
-        print(same, float(scipy.linalg.solve([[2.0]], [4.0])[0]))
+        import scipy.linalg.cython_blas
+        from scipy.linalg import cython_lapack
+        print(scipy.linalg.cython_lapack is sys.modules["scipy.linalg.cython_lapack"] is cython_lapack,
+              scipy.linalg.cython_blas is sys.modules["scipy.linalg.cython_blas"],
+              float(scipy.linalg.solve([[2.0]], [4.0])[0]))
         """
     )
     proc = subprocess.run([sys.executable, "-c", script], cwd=Path(__file__).resolve().parent.parent,
                           capture_output=True, text=True, timeout=120)
-    assert proc.stdout.split() == ["optimal", "True", "False", "True", "2.0"], proc.stderr[-2000:]
+    assert proc.stdout.split() == ["optimal", "True", "False", "True", "True", "2.0"], proc.stderr[-2000:]
+
+
+def test_lapack_loading_leaves_an_imported_scipy_linalg_alone() -> None:
+    """Where scipy.linalg is already imported, the usual modules are used as they are."""
+    script = textwrap.dedent(
+        """
+        import sys
+        import scipy.linalg
+        from fmu_controller import solver_lapack
+        solver_lapack.load()
+        import scipy.linalg.cython_lapack
+        print(scipy.linalg.cython_lapack is sys.modules["scipy.linalg.cython_lapack"],
+              any(type(f).__name__ == "_BindOnImport" for f in sys.meta_path))
+        """
+    )
+    proc = subprocess.run([sys.executable, "-c", script], cwd=Path(__file__).resolve().parent.parent,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.stdout.split() == ["True", "False"], proc.stderr[-2000:]

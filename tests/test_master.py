@@ -161,3 +161,78 @@ def test_extracted_copies_of_old_builds_are_pruned(built_fmus: dict[str, Path], 
     assert target.parent == cache and (target / "modelDescription.xml").is_file()
     assert not old.exists() and recent.is_dir() and other.is_dir()
     assert Path(extracted(fmu)) == target  # the same build: the same folder, extracted once
+
+
+class _Var:
+    def __init__(self, name: str, causality: str) -> None:
+        self.name, self.causality, self.start, self.valueReference = name, causality, 0.0, 0
+
+
+class _Output:
+    def __init__(self, variable: _Var, dependencies: list[_Var] | None) -> None:
+        self.variable, self.dependencies = variable, dependencies
+
+
+class _Description:
+    def __init__(self, variables: list[_Var], outputs: list[_Output]) -> None:
+        self.modelVariables, self.outputs = variables, outputs
+
+
+class FakeSlave:
+    """The part of cosim.fmi.Slave the master uses, on a Python function of the inputs: an
+    output is f(inputs) with the dependencies it declares (None: all inputs)."""
+
+    def __init__(self, name: str, inputs: list[str], outputs: dict[str, tuple]) -> None:
+        self.path = Path(f"{name}.fmu")
+        ins = [_Var(n, "input") for n in inputs]
+        outs = {n: _Var(n, "output") for n in outputs}
+        by_name = {v.name: v for v in ins}
+        self.functions = {n: f for n, (f, _) in outputs.items()}
+        declared = [
+            _Output(outs[n], None if deps is None else [by_name[d] for d in deps])
+            for n, (_, deps) in outputs.items()
+        ]
+        self.description = _Description([*ins, *outs.values()], declared)
+        self.variables = {v.name: v for v in self.description.modelVariables}
+        self.inputs = dict.fromkeys(inputs, 0.0)
+        self.log: list = []
+
+    def names(self, causality: str) -> list[str]:
+        return [v.name for v in self.description.modelVariables if v.causality == causality]
+
+    def get(self, names):
+        return [self.inputs[n] if n in self.inputs else self.functions[n](self.inputs) for n in names]
+
+    def set(self, names, values) -> None:
+        self.inputs.update(zip(names, values, strict=True))
+
+    def reader(self, names):
+        return lambda: self.get(names)
+
+    def writer(self, names):
+        return lambda values: self.set(names, values)
+
+    def do_step(self, t: float, h: float) -> int:
+        return 0
+
+    def instantiate(self) -> None: ...
+    def setup_experiment(self, t: float) -> None: ...
+    def enter_initialization_mode(self) -> None: ...
+    def exit_initialization_mode(self) -> None: ...
+    def free(self) -> None: ...
+
+
+def test_a_recorded_output_is_read_after_the_inputs_it_depends_on() -> None:
+    """S.y feeds C and D.d feeds S.w at the same level; S.yw depends on w and is recorded: it must
+    be read after w is written at that point, never with the w of the point before."""
+    from cosim.master import Connection, Execution, Member
+
+    source = FakeSlave("S", ["w"], {"y": (lambda u: 0.1, ()), "yw": (lambda u: u["w"] + 0.1, ("w",))})
+    feeder = FakeSlave("D", [], {"d": (lambda u: 100.0, ())})
+    sink = FakeSlave("C", ["u"], {})
+    members = {"S": Member(source, 1), "D": Member(feeder, 1), "C": Member(sink, 1)}
+    connections = [Connection("S", "y", "C", "u"), Connection("D", "d", "S", "w")]
+    execution = Execution(0.01, members, connections, {}, [("S", "yw"), ("S", "w")])
+    rows: list = []
+    execution.run(0.03, [rows.append])
+    assert [row[1:] for row in rows] == [[100.1, 100.0]] * 4
