@@ -10,10 +10,11 @@ scenarios/paper_fig4_dfl_a.toml) it prints medians over ``--repeat`` runs of:
 * one co-simulation in this process: its wall time and the time spent in each FMU's calls
   (controller, robot; FMI calls included) as the master measures them, the master being the
   rest; the robot's share is also given of the CLI's wall time;
-* the numerics alone, timed on the Python engine doing the same work (building the reference,
-  controller and robot objects, which the FMUs do when they are instantiated and initialised;
-  controller.evaluate; Robot.do_step; same results): the FMI and master overhead is the
-  co-simulation's wall time minus those;
+* the numerics inside the FMUs, timed in the same runs (the FMUs' own classes, as this
+  process imported them, are wrapped with timers after an untimed run): building the
+  reference, controller and robot at fmi2ExitInitializationMode, the controller's evaluate
+  and the robot's do_step. The FMI and master overhead is each run's wall time minus those;
+  the Python engine doing the same work is timed too, for comparison;
 * the controller's latency at its sampling instants through its FMU alone: from setting the
   measured state (fmi2SetReal) to the torque read back (fmi2GetReal), p50 and p99, and the same
   with the fmi2DoStep that follows. The inputs are the measurements the co-simulation gave the
@@ -118,7 +119,56 @@ def latencies(
     return to_tau, to_step
 
 
-def bench(path: Path, fmu_dir: Path, repeat: int, skip_cli: bool) -> None:
+class InsideTimer:
+    """Time spent in the numerics inside the FMUs of this process [s], by wrapping the methods
+    of their vendored classes (``wmr_<hash>.…`` in ``sys.modules``, imported by a first run)."""
+
+    METHODS = (
+        ("fmu_controller.fmu_base", "ControllerSlave", "prepare", "build"),
+        ("plant_models.fmu_plant", "WMRPlant", "prepare", "build"),
+        ("fmu_controller.mh_hinf", "MovingHorizonHinf", "evaluate", "controller"),
+        ("fmu_controller.dfl", "DFLController", "evaluate", "controller"),
+        ("plant_models.robot", "Robot", "do_step", "robot"),
+    )
+
+    def __init__(self) -> None:
+        self.totals = {"build": 0.0, "controller": 0.0, "robot": 0.0}
+        self.wrapped: set[tuple[str, str]] = set()
+
+    def scan(self) -> None:
+        """Wrap the methods of the FMUs' classes imported since the last scan."""
+        for name, module in list(sys.modules.items()):
+            if not name.startswith("wmr_"):
+                continue
+            for suffix, cls_name, method, kind in self.METHODS:
+                if name.endswith("." + suffix) and (name, cls_name) not in self.wrapped:
+                    cls = getattr(module, cls_name, None)
+                    if cls is not None and method in cls.__dict__:
+                        self._wrap(cls, method, kind)
+                        self.wrapped.add((name, cls_name))
+
+    def _wrap(self, cls: type, method: str, kind: str) -> None:
+        inner = cls.__dict__[method]
+        totals = self.totals
+
+        def timed(*args, **kwargs):
+            start = time.perf_counter()
+            try:
+                return inner(*args, **kwargs)
+            finally:
+                totals[kind] += time.perf_counter() - start
+
+        setattr(cls, method, timed)
+
+    def take(self) -> dict[str, float]:
+        """The totals since the last call, then zero."""
+        out = dict(self.totals)
+        for key in self.totals:
+            self.totals[key] = 0.0
+        return out
+
+
+def bench(path: Path, fmu_dir: Path, repeat: int, skip_cli: bool, timer: InsideTimer) -> None:
     scenario = load_scenario(path)
     print(f"\n== {scenario.name} ({scenario.controller.kind}): {scenario.stop_time:g} s simulated, "
           f"base step {scenario.step:g} s, controller step {scenario.controller.step:g} s, {repeat} runs")
@@ -129,10 +179,14 @@ def bench(path: Path, fmu_dir: Path, repeat: int, skip_cli: bool) -> None:
         extra = statistics.median(with_figures) - statistics.median(cli)
         print(f"CLI run --no-figures        {spread(cli)}")
         print(f"CLI run with figures        {spread(with_figures)}: the figures add {extra:.3f} s")
-    walls, ctrl, plant, columns = [], [], [], None
+    run_fmu(scenario, fmu_dir)  # untimed: imports the FMUs' modules into this process
+    timer.scan()
+    walls, ctrl, plant, inside, columns = [], [], [], [], None
     for _ in range(repeat):
         recorder = ColumnRecorder(recorded_columns(scenario))
+        timer.take()
         stats = run_fmu(scenario, fmu_dir, observers=(recorder,))
+        inside.append(timer.take())
         walls.append(stats.wall_time)
         ctrl.append(stats.controller_time)
         plant.append(stats.plant_time)
@@ -148,18 +202,24 @@ def bench(path: Path, fmu_dir: Path, repeat: int, skip_cli: bool) -> None:
     print(f"  robot FMU calls           {spread(plant)}  {share(plant, wall)}"
           + (f"  ({share(plant, statistics.median(cli))} of the CLI run)" if cli else ""))
     print(f"  master (the rest)         {spread(master)}  {share(master, wall)}")
+    if any(inside_run.values() for inside_run in inside):
+        parts = {k: [d[k] for d in inside] for k in ("build", "controller", "robot")}
+        overheads = [w - sum(d.values()) for w, d in zip(walls, inside, strict=True)]
+        shares = [100 * o / w for o, w in zip(overheads, walls, strict=True)]
+        print(f"numerics inside the FMUs    building {spread(parts['build'])}, controller "
+              f"{spread(parts['controller'])}, robot {spread(parts['robot'])}")
+        print(f"  FMI and master overhead   {spread(overheads)}, "
+              f"{statistics.median(shares):4.1f} % of the run ({min(shares):.1f}–{max(shares):.1f} %)")
     num_build, num_ctrl, num_plant = [], [], []
     for _ in range(repeat):
         start = time.perf_counter()
-        objects = build_objects(scenario)  # what the FMUs build when instantiated and initialised
+        objects = build_objects(scenario)
         num_build.append(time.perf_counter() - start)
-        stats = run_python(scenario, objects=objects)
-        num_ctrl.append(stats.controller_time)
-        num_plant.append(stats.plant_time)
-    overhead = wall - sum(statistics.median(v) for v in (num_build, num_ctrl, num_plant))
-    print(f"numerics (Python engine)    building the objects {spread(num_build)}, "
+        numerics = run_python(scenario, objects=objects)
+        num_ctrl.append(numerics.controller_time)
+        num_plant.append(numerics.plant_time)
+    print(f"the same on the Python engine: building {spread(num_build)}, "
           f"controller.evaluate {spread(num_ctrl)}, Robot.do_step {spread(num_plant)}")
-    print(f"  FMI and master overhead   {overhead:.3f} s  {100 * overhead / wall:4.1f} % of the run")
     assert columns is not None
     inputs = controller_inputs(scenario, columns)
     to_tau, to_step = [], []
@@ -188,8 +248,9 @@ def main() -> None:
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"machine {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"Python {platform.python_version()}, load average {load:.2f} at the start")
+    timer = InsideTimer()
     for path in args.scenario:
-        bench(path, args.fmu_dir, args.repeat, args.skip_cli)
+        bench(path, args.fmu_dir, args.repeat, args.skip_cli, timer)
     sys.stdout.flush()
     os._exit(0)  # pythonfmu 0.7's exit-time destructors after many instances (see cosim.cli)
 

@@ -51,14 +51,14 @@ class WMRPlant(GuardedSlave):
             self.add_output(name, lambda i=i: float(self.robot.xi[i]), unit, text, depends_on=())
         self.add_output(
             "tau1_applied",
-            lambda: float(self.robot.tau_applied[0]),
+            lambda: self.robot.applied_torque(0),
             "N.m",
             "torque of wheel 1 after saturation",
             depends_on=("tau1",),
         )
         self.add_output(
             "tau2_applied",
-            lambda: float(self.robot.tau_applied[1]),
+            lambda: self.robot.applied_torque(1),
             "N.m",
             "torque of wheel 2 after saturation",
             depends_on=("tau2",),
@@ -92,7 +92,7 @@ class WMRPlant(GuardedSlave):
         v = self.values
         inputs = (v["tau1"], v["tau2"], v["w1"], v["w2"])
         if inputs != self._inputs:  # called at every fmi2GetReal: only new inputs are passed on
-            self.robot.set_inputs(np.array(inputs[:2]), np.array(inputs[2:]))
+            self.robot.set_inputs(inputs[:2], inputs[2:])
             self._inputs = inputs
 
     def advance(self, t: float, h: float) -> str | None:

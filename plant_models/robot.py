@@ -146,16 +146,19 @@ class Robot:
         self.tau_cmd = np.zeros(2)
         self.w = np.zeros(2)
 
-    def set_inputs(self, tau_cmd: np.ndarray, w: np.ndarray) -> None:
+    def set_inputs(self, tau_cmd: Sequence[float] | np.ndarray, w: Sequence[float] | np.ndarray) -> None:
         """Set the commanded torques (2,) [N·m] and disturbances (2,) [w1 N, w2 N·m]."""
-        self.tau_cmd = np.asarray(tau_cmd, dtype=float).copy()
-        self.w = np.asarray(w, dtype=float).copy()
+        self.tau_cmd = np.array(tau_cmd, dtype=float)  # copies
+        self.w = np.array(w, dtype=float)
 
     @property
     def tau_applied(self) -> np.ndarray:
         """(2,) torques after actuator saturation (2) [N·m]."""
-        limit = self.params.tau_max
-        return np.array((_clip(float(self.tau_cmd[0]), limit), _clip(float(self.tau_cmd[1]), limit)))
+        return np.array((self.applied_torque(0), self.applied_torque(1)))
+
+    def applied_torque(self, j: int) -> float:
+        """The torque of wheel j (0 or 1) after actuator saturation (2) [N·m]."""
+        return _clip(float(self.tau_cmd[j]), self.params.tau_max)
 
     def do_step(self, duration: float) -> None:
         """Advance by ``duration`` seconds with the current inputs held."""
