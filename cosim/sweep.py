@@ -139,12 +139,14 @@ def run_case(task: CaseTask) -> dict[str, Any]:
 # -- executors ----------------------------------------------------------------------------------------
 @dataclass
 class Pool:
-    """An executor factory, how many cases to keep in flight on it, and how many run at once."""
+    """An executor factory, how many cases to keep in flight on it, and how many run at once;
+    ``make_single``, if given, makes an executor of one worker (for retrying a case alone)."""
 
     make: Callable[[], cf.Executor]
     in_flight: int
     label: str
     slots: int
+    make_single: Callable[[], cf.Executor] | None = None
 
 
 def local_pool(workers: int) -> Pool:
@@ -152,10 +154,10 @@ def local_pool(workers: int) -> Pool:
     method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
     context = multiprocessing.get_context(method)
 
-    def make() -> cf.Executor:
-        return cf.ProcessPoolExecutor(max_workers=workers, mp_context=context)
+    def make(size: int = workers) -> cf.Executor:
+        return cf.ProcessPoolExecutor(max_workers=size, mp_context=context)
 
-    return Pool(make, workers, f"{workers} local worker process(es)", workers)
+    return Pool(make, workers, f"{workers} local worker process(es)", workers, lambda: make(1))
 
 
 @contextmanager
@@ -313,8 +315,9 @@ def run_cases(
     pending = todo
     while pending:
         suspects, pending = _submit_all(pool, pending, done)
+        alone = Pool(pool.make_single or pool.make, 1, pool.label, pool.slots)
         for task in suspects:  # alone in a fresh pool each: one that kills its worker again is the culprit
-            if any(_submit_all(Pool(pool.make, 1, pool.label, pool.slots), [task], done)):
+            if any(_submit_all(alone, [task], done)):
                 done(task, _failure("the worker process running this case died"))
     report.elapsed = time.perf_counter() - start
     return report

@@ -227,7 +227,13 @@ def _exit_for_r_c_2(real):
 def test_a_case_that_kills_its_worker_is_recorded_and_the_others_run(tmp_path, monkeypatch):
     monkeypatch.setattr(engine, "run_python", _exit_for_r_c_2(engine.run_python))
     context = multiprocessing.get_context("fork")  # the workers inherit the patched engine
-    pool = Pool(lambda: cf.ProcessPoolExecutor(max_workers=2, mp_context=context), 2, "fork", 2)
+    sizes: list[int] = []
+
+    def make(size: int) -> cf.Executor:
+        sizes.append(size)
+        return cf.ProcessPoolExecutor(max_workers=size, mp_context=context)
+
+    pool = Pool(lambda: make(2), 2, "fork", 2, lambda: make(1))
     campaign = load_campaign(write(tmp_path, SHORT))
     cases = expand(campaign)
     report = run_cases(campaign, cases, tmp_path / "out", pool, "python", None)
@@ -235,6 +241,8 @@ def test_a_case_that_kills_its_worker_is_recorded_and_the_others_run(tmp_path, m
     records = {r["case"]: r for r in collect(campaign, cases, tmp_path / "out", "python")}
     assert [records[f"case-0000{i}"]["status"] for i in range(4)] == ["ok", "ok", "failed", "failed"]
     assert records["case-00003"]["error"] == "the worker process running this case died"
+    # the cases running when a worker died were retried one by one, each on a one-worker pool
+    assert sizes[0] == 2 and 1 in sizes and all(size in (1, 2) for size in sizes)
 
 
 # -- the command ------------------------------------------------------------------------------------------
