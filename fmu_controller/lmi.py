@@ -228,7 +228,7 @@ class _SolverForm:
         r is minimised, so (12e) becomes the scalar row r ≤ dissipation.
       - (12b) ⪯ −δ I is split along its sparsity. With N = −(12b) − δ I, ordered as the
         states x (5), the disturbance channels w (2) and the outputs z (5), N_wz = 0 and
-        N_ww = (g − δ) I, and B1 couples each channel to one state. So N ⪰ 0 if and only if,
+        N_ww = (g − δ) I: the channels meet only the states they act on (B1). So N ⪰ 0 if and only if,
         for some T_c, each part c of B1 (:func:`_w_components`) has
         [[T_c, −B1_c], [−B1_cᵀ, (g − δ) I]] ⪰ 0 and the x-z block of N with T_c taken from
         its x-x corner is ⪰ 0 (the sum of the embedded blocks is N; conversely
@@ -247,7 +247,7 @@ class _SolverForm:
             self.parts.append((rows, rows + [5 + i for i in channels]))
         n_t = [len(rows) * (len(rows) + 1) // 2 for rows, _ in self.parts]
         self.n_vars = N_VARS + sum(n_t)
-        self.sizes = [len(idx) for _, idx in self.parts] + [10, 6, 6, 6]
+        self.sizes = [len(idx) for _, idx in self.parts] + [len(_XZ), 6, 6, 6]
         # Each block's svec as a gather from [N, (31a), (12d_1), (12d_2), 0] (flattened),
         # plus a fixed map of the T_c: s = src[gather] · scale + T_map z[27:].
         zero = 144 + 3 * 36
@@ -271,7 +271,7 @@ class _SolverForm:
                 else:
                     gather.append(12 * idx[i] + idx[j])
                 scale.append(sc)
-        for i, j, sc in zip(*_svec_indices(10), strict=True):  # x-z block, T_c taken from its corner
+        for i, j, sc in zip(*_svec_indices(len(_XZ)), strict=True):  # x-z block, T_c from its corner
             if (_XZ[i], _XZ[j]) in xz_t:
                 t_entries.append((len(gather), xz_t[(_XZ[i], _XZ[j])], -sc))
             gather.append(12 * _XZ[i] + _XZ[j])
