@@ -51,8 +51,8 @@ def extracted(path: Path) -> str:
     in the interpreter's module table, imported from the folder of the first one loaded,
     so those folders must outlive every instance of the process. Keyed by content, a
     rebuilt FMU gets a new folder; each use marks its folder as used (its modification
-    time), and the folders of other builds of the same FMU unused for :data:`STALE_AFTER`
-    are removed.
+    time), and when a new build is extracted, the folders of other builds of the same FMU
+    unused for :data:`STALE_AFTER` are removed.
     """
     path = path.resolve()
     digest = hashlib.sha256(path.read_bytes()).hexdigest()[:12]
@@ -70,9 +70,9 @@ def extracted(path: Path) -> str:
             partial.rename(target)
         except OSError:  # another process got there first
             shutil.rmtree(partial, ignore_errors=True)
+        _prune(cache, path.stem, target)  # a new build: the folders of old ones may go
     with contextlib.suppress(OSError):
         os.utime(target)  # used now
-    _prune(cache, path.stem, target)
     return str(target)
 
 
