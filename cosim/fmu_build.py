@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import re
+import shutil
 import sys
 import tempfile
 import zipfile
@@ -119,12 +120,19 @@ def source_files() -> list[Path]:
     return sorted([*packaged, *(ROOT / name for name in COSIM_FILES)])
 
 
+def native_files() -> list[Path]:
+    """The compiled libraries that go into every FMU as they are: the controller's
+    interior-point method (``fmu_controller/_sdp_ipm*.so``, built by ``pip install``). Without
+    it the controller FMUs solve with Clarabel alone."""
+    return sorted((ROOT / "fmu_controller").glob("_sdp_ipm*.so"))
+
+
 def content_hash() -> str:
-    """A hash of the vendored sources, of this module and of pythonfmu's version."""
+    """A hash of the vendored sources and libraries, of this module and of pythonfmu's version."""
     import pythonfmu
 
     digest = hashlib.sha256()
-    for path in [*source_files(), Path(__file__).resolve()]:
+    for path in [*source_files(), *native_files(), Path(__file__).resolve()]:
         digest.update(path.relative_to(ROOT).as_posix().encode())
         digest.update(path.read_bytes())
     digest.update(pythonfmu.__version__.encode())
@@ -144,6 +152,8 @@ def vendor(dest: Path, package: str) -> None:
         target.parent.mkdir(parents=True, exist_ok=True)
         text = _IMPORT.sub(lambda m: f"{m.group(1)}{m.group(2)} {package}.{m.group(3)}", src.read_text())
         target.write_text(text)
+    for src in native_files():
+        shutil.copyfile(src, top / src.relative_to(ROOT))
 
 
 def finish_model_description(
@@ -262,6 +272,9 @@ def build(names: list[str], out_dir: Path, clean: bool = False, log=print) -> li
     out_dir.mkdir(parents=True, exist_ok=True)
     key = content_hash()
     package = f"wmr_{key}"
+    if not native_files():
+        log("build_fmu: the controller's interior-point method is not compiled (install the project "
+            "with pip to build fmu_controller/_sdp_ipm); the controller FMUs will solve with Clarabel alone")
     paths = []
     for name in names:
         spec = FMUS[name]

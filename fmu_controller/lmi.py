@@ -16,12 +16,15 @@ minimise r), which gives the least feasible ε directly.
 
 The inequalities are written once, in :func:`lmi_matrices`. The solver's form
 (:class:`_SolverForm`: equivalent, smaller, with (12b) split along its sparsity) is built
-from that function, and the conic data Clarabel solves are derived from it when the problem
-is built: every matrix is affine in the decision variables, and its linear part is affine
-in A_k alone, so evaluating it at unit points gives a fixed sparsity pattern and a
-(nnz, 25) map from A_k to the values of the constraint matrix; the constant terms are
-affine in (x_e, u_max², r_max, dissipation). A solve then costs two matrix-vector
-products, an update of a Clarabel solver kept from the last instant, and its iterations.
+from that function, and the conic data are derived from it when the problem is built:
+every matrix is affine in the decision variables, and its linear part is affine in A_k
+alone, so evaluating it at unit points gives a fixed sparsity pattern and a (nnz, 25) map
+from A_k to the values of the constraint matrix; the constant terms are affine in
+(x_e, u_max², r_max, dissipation). A solve then costs two matrix-vector products and the
+iterations of the controller's own interior-point method (:mod:`fmu_controller.ipm`,
+compiled with the package). An instance it does not solve (it claims only optimality) goes
+to a Clarabel solver kept from the last instant, which decides: infeasibility is always
+Clarabel's verdict.
 Every solution is checked against :func:`lmi_matrices` by eigenvalues
 (:meth:`HinfLMI.check_solution`) before it is used. ``fmu_controller.lmi_cvxpy`` states
 the full problem with cvxpy, as an independent cross-check and for the benchmark.
@@ -29,6 +32,7 @@ the full problem with cvxpy, as an independent cross-check and for the benchmark
 
 from __future__ import annotations
 
+import ctypes
 import math
 import time
 from dataclasses import dataclass
@@ -36,7 +40,7 @@ from dataclasses import dataclass
 import clarabel
 import numpy as np
 
-from fmu_controller import solver_lapack
+from fmu_controller import ipm, solver_lapack
 from fmu_controller.linearisation import ErrorModel
 
 solver_lapack.load()  # at import: Clarabel's LAPACK, without scipy.linalg (see that module)
@@ -335,7 +339,7 @@ class _ConicForm:
 
     def __init__(
         self, lmi: HinfLMI, with_12e: bool, bounded: bool, psd_map: tuple[np.ndarray, list[np.ndarray]],
-        settings: clarabel.DefaultSettings,
+        settings: clarabel.DefaultSettings, native: ctypes.CDLL | None,
     ) -> None:
         self.lmi = lmi
         self.settings = settings
@@ -370,6 +374,8 @@ class _ConicForm:
         unit = np.eye(9)
         self.J = np.stack([self._stack(self._data(base, unit[k]), zero) - self.b0 for k in range(9)], axis=1)
         self._P = _CscMatrix((n, n), np.zeros(0), np.zeros(0, np.int64), np.zeros(n + 1, np.int64))  # P = 0
+        self._ipm = None if native is None else ipm.ConicIPM(
+            native, [1] * n_rows + list(lmi.form.sizes), self.indptr, self.indices, self.c)
         self._solver: clarabel.DefaultSolver | None = None
         try:  # its set-up now, not at the first instant; should it fail, solve() makes one
             self._new_solver(self.matrix(np.zeros((5, 5))), self.b0)
@@ -410,19 +416,45 @@ class _ConicForm:
         self._solver = clarabel.DefaultSolver(self._P, self.c, A, b, self.cones, self.settings)
         return self._solver
 
-    def solve(self, data: LMIData) -> clarabel.DefaultSolution:
-        """Clarabel's solution of this problem for the data of one instant."""
+    def solve(self, data: LMIData) -> _Outcome:
+        """This problem solved for the data of one instant: by the controller's interior-point
+        method, or, where that does not reach the optimum, by Clarabel."""
         b = self.constant(data)
+        values = self.values(data.A)
+        reason, spent = None, 0
+        if self._ipm is not None:
+            try:
+                code, z, spent = self._ipm.solve(values, b)
+            except Exception as exc:  # whatever went wrong, Clarabel decides
+                code, reason = ipm.NUMERICAL, f"{type(exc).__name__}: {exc}"
+            if code == ipm.SOLVED:
+                return _Outcome("Solved", z, spent, "Solved (interior point of fmu_controller/sdp_ipm.c)")
+            reason = reason or ipm.REASONS.get(code, f"code {code}")
         try:
             if self._solver is None:
-                solver = self._new_solver(self.matrix(data.A), b)
+                A = _CscMatrix((self.m, self.n_vars), values, self.indices, self.indptr)
+                solver = self._new_solver(A, b)
             else:
                 solver = self._solver
-                solver.update(A=self.values(data.A), b=b)
-            return solver.solve()
+                solver.update(A=values, b=b)
+            result = solver.solve()
         except BaseException:
             self._solver = None  # never reuse a solver that failed
             raise
+        text = str(result.status).rsplit(".", 1)[-1]
+        message = text if reason is None else f"{text} (Clarabel; the interior point method: {reason})"
+        return _Outcome(text, np.asarray(result.x, dtype=float), spent + int(result.iterations), message)
+
+
+@dataclass(frozen=True)
+class _Outcome:
+    """A solve of one problem: Clarabel's status text, the point z (n_vars,), the iterations
+    of every method tried, and what to report."""
+
+    status: str
+    z: np.ndarray
+    iterations: int
+    message: str
 
 
 #: Settings that let one Clarabel solver serve every instant (DefaultSolver.update): Clarabel
@@ -443,19 +475,26 @@ class HinfLMI:
     """The problem (31) for a fixed error model, built once, solved per instant.
 
     Not thread-safe: each problem kind keeps one Clarabel solver, updated and solved in
-    turn, so one instance serves one controller.
+    turn (and the interior-point method's buffers), so one instance serves one controller.
 
     Args:
         model: B1, B2, C of the error model (7).
         r_c: ellipsoid level r_c.  q1, q2: cost weights of (31).
         margin: δ of the strict inequalities.
         check_tol: tolerance of the eigenvalue check of the non-strict inequalities.
+        native: try the compiled interior-point method (:mod:`fmu_controller.ipm`) first,
+            where it was built; False: Clarabel alone.
     """
 
-    def __init__(self, model: ErrorModel, r_c: float, q1: float, q2: float, margin: float, check_tol: float):
+    def __init__(
+        self, model: ErrorModel, r_c: float, q1: float, q2: float, margin: float, check_tol: float,
+        native: bool = True,
+    ) -> None:
         self.model = model
         self.r_c, self.q1, self.q2 = r_c, q1, q2
         self.margin, self.check_tol = margin, check_tol
+        #: the compiled interior-point method, tried first (None: Clarabel alone)
+        self.native = ipm.load() if native else None
         self._forms = self._build_forms()
 
     def _build_forms(self) -> dict[tuple[bool, bool], _ConicForm]:
@@ -467,7 +506,7 @@ class HinfLMI:
             setattr(settings, key, value)
         psd_map = self.form.linear_map(self)
         return {
-            (with_12e, bounded): _ConicForm(self, with_12e, bounded, psd_map, settings)
+            (with_12e, bounded): _ConicForm(self, with_12e, bounded, psd_map, settings, self.native)
             for with_12e in (False, True)
             for bounded in (False, True)
         }
@@ -485,15 +524,14 @@ class HinfLMI:
             why = f"{type(exc).__name__}: {exc}"
             return LMISolution("failed", None, None, np.nan, np.nan, 0, time.perf_counter() - start, why)
         elapsed = time.perf_counter() - start
-        text = str(result.status).rsplit(".", 1)[-1]
-        status = _STATUS.get(text, "failed")
-        z = np.asarray(result.x, dtype=float)
+        status = _STATUS.get(result.status, "failed")
+        z = result.z
         if status in ("optimal", "inaccurate") and (z.shape != (form.n_vars,) or not np.all(np.isfinite(z))):
             status = "failed"
         if status not in ("optimal", "inaccurate"):
-            return LMISolution(status, None, None, np.nan, np.nan, int(result.iterations), elapsed, text)
+            return LMISolution(status, None, None, np.nan, np.nan, result.iterations, elapsed, result.message)
         Q, Y, g, r = unpack(z)
-        return LMISolution(status, Q, Y, g, r, int(result.iterations), elapsed, text)
+        return LMISolution(status, Q, Y, g, r, result.iterations, elapsed, result.message)
 
     def lmi_matrices(self, data: LMIData, sol: LMISolution) -> dict[str, np.ndarray]:
         """The numerical matrices of every inequality of (31) at a solution (for the check)."""

@@ -38,7 +38,7 @@ class CvxpyHinfLMI(HinfLMI):
         self, model: ErrorModel, r_c: float, q1: float, q2: float, margin: float, check_tol: float,
         tolerance: float | None = None,
     ):
-        super().__init__(model, r_c, q1, q2, margin, check_tol)
+        super().__init__(model, r_c, q1, q2, margin, check_tol, native=False)
         self.settings = dict(CLARABEL_SETTINGS)
         if tolerance is not None:
             self.settings.update(tol_gap_abs=tolerance, tol_gap_rel=tolerance, tol_feas=tolerance)

@@ -166,7 +166,7 @@ def test_a_reused_solver_gives_what_a_new_one_gives() -> None:
     """One Clarabel solver per problem kind is updated from instant to instant; its results are
     bitwise those of a new solver, whatever came before (infeasible instances included)."""
     em = ErrorModel.from_parameters(P, (2, 2, 0.7, 0.5, 0.5))
-    reused = HinfLMI(em, 1.0, 2.0, 1.0, 1e-6, 1e-7)
+    reused = HinfLMI(em, 1.0, 2.0, 1.0, 1e-6, 1e-7, native=False)  # Clarabel alone
     rng = np.random.default_rng(7)
     cases = [data_at(0.0, XE0, r_max=1.0), data_at(0.0, XE0, r_max=None)]
     cases += [data_at(t, rng.normal(scale=0.05, size=5), r_max=1.0) for t in (1.0, 2.5, 7.0)]
@@ -174,8 +174,8 @@ def test_a_reused_solver_gives_what_a_new_one_gives() -> None:
     first = [reused.solve(d) for d in cases]
     for data, a in zip(reversed(cases), reversed(first), strict=True):
         again = reused.solve(data)
-        fresh = HinfLMI(em, 1.0, 2.0, 1.0, 1e-6, 1e-7).solve(data)
-        direct = HinfLMI(em, 1.0, 2.0, 1.0, 1e-6, 1e-7)
+        fresh = HinfLMI(em, 1.0, 2.0, 1.0, 1e-6, 1e-7, native=False).solve(data)
+        direct = HinfLMI(em, 1.0, 2.0, 1.0, 1e-6, 1e-7, native=False)
         for form in direct._forms.values():
             form._solver = None  # made with this instance's data (as after a failure)
         for b in (again, fresh, direct.solve(data)):

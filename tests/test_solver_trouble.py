@@ -9,6 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from fmu_controller import ipm
 from fmu_controller import lmi as lmi_module
 from fmu_controller.base import Status
 from fmu_controller.config import MHHinfConfig
@@ -58,9 +59,22 @@ def raising_solver():
     return Solver
 
 
+def raising_ipm(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The controller's interior-point method raising inside BROKEN (a ctypes error, say)."""
+    real = ipm.ConicIPM.solve
+
+    def solve(self, values, h):
+        if BROKEN[0] <= CLOCK[0] < BROKEN[1]:
+            raise OSError("the native solver crashed")
+        return real(self, values, h)
+
+    monkeypatch.setattr(ipm.ConicIPM, "solve", solve)
+
+
 @pytest.mark.parametrize("kind", ["infeasible", "inaccurate", "raises"])
 def test_solver_trouble_keeps_the_gain_limits_and_recovers(kind: str, monkeypatch: pytest.MonkeyPatch) -> None:  # noqa: E501
-    if kind == "raises":
+    if kind == "raises":  # both solvers: the interior-point method first, then Clarabel
+        raising_ipm(monkeypatch)
         monkeypatch.setattr(lmi_module.clarabel, "DefaultSolver", raising_solver())
     else:
         monkeypatch.setattr(HinfLMI, "solve", broken_solve(kind))
@@ -86,3 +100,23 @@ def test_solver_trouble_keeps_the_gain_limits_and_recovers(kind: str, monkeypatc
             assert not failed, (t, status)  # before and after: solved again
     after = [r for r in rows if r[0] >= BROKEN[1]]
     assert not after[0][3]  # a new gain at the first instant after the trouble
+
+
+def test_a_failing_interior_point_method_leaves_the_instances_to_clarabel(monkeypatch: pytest.MonkeyPatch) -> None:  # noqa: E501
+    """Only the compiled method raises: every instance is still solved, by Clarabel, and the
+    solutions say so."""
+    raising_ipm(monkeypatch)
+    reference = EightReference(P)
+    ctrl = MovingHorizonHinf(MHHinfConfig(), reference, P)
+    assert ctrl.lmi.native is not None
+    robot = Robot(P, reference.at(0.0)[0] + np.array([0.0, -0.1, 0.05, 0.0, 0.0]))
+    for n in range(0, 301, 20):
+        CLOCK[0] = t = n * 0.01
+        out = ctrl.evaluate(t, robot.xi)
+        assert not out.status & Status.SOLVER_FAILED, (t, out.status)
+        robot.set_inputs(out.tau, np.zeros(2))
+        robot.do_step(0.2)
+    messages = {t: rec.accepted.message for rec in ctrl.records if rec.accepted is not None for t in [rec.t]}
+    for t, message in messages.items():
+        inside = BROKEN[0] <= t < BROKEN[1]
+        assert ("OSError" in message) == inside and ("sdp_ipm" in message) != inside, (t, message)
