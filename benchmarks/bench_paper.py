@@ -4,14 +4,17 @@
 
     python benchmarks/bench_paper.py --formulations      # also: direct conic data vs cvxpy
 
-Prints, over the repeated runs: per-solve wall time (median, p95, p99, max) and Clarabel
-iterations of the LMI problem (31), solves per sampling instant, the time per sampling
-instant spent in the LMI solves (median, p99), and the median wall time of the whole 50 s
-run on the Python engine with its split between controller, robot and the rest.
-With ``--formulations`` it then solves every instance of the last run again, once with
-the conic data handed to Clarabel directly (``fmu_controller.lmi``, what the controller
-uses) and once through cvxpy (``fmu_controller.lmi_cvxpy``), interleaved, and prints both
-medians and their ratio. The paper reports 93 s of CPU for this run (MATLAB mincx, 2.4 GHz).
+Prints, over the repeated runs: per-solve wall time (median, p95, p99, max) and solver
+iterations of the LMI problem (31), how many solves the controller's interior-point method
+(``fmu_controller/sdp_ipm.c``) finished and how many went on to Clarabel, solves per
+sampling instant, the time per sampling instant spent in the LMI solves (median, p99), and
+the median wall time of the whole 50 s run on the Python engine with its split between
+controller, robot and the rest.
+With ``--formulations`` it then solves every instance of the last run again, interleaved:
+with the controller's solvers (the interior-point method, Clarabel where it stops), with
+the same conic data handed to Clarabel alone, and through cvxpy
+(``fmu_controller.lmi_cvxpy``), and prints the medians and their ratios. The paper reports
+93 s of CPU for this run (MATLAB mincx, 2.4 GHz).
 """
 
 from __future__ import annotations
@@ -41,6 +44,7 @@ def main() -> None:
     scenario = load_scenario(args.scenario)
     solve_times: list[float] = []
     iterations: list[int] = []
+    by_ipm = 0
     walls, ctrl, plant, per_instant, instant_times = [], [], [], [], []
     for _ in range(args.repeat):
         objects = build_objects(scenario)
@@ -56,6 +60,7 @@ def main() -> None:
                 instant_times.append(sum(s.solve_time for s in rec.solutions))
                 solve_times += [s.solve_time for s in rec.solutions]
                 iterations += [s.iterations for s in rec.solutions]
+                by_ipm += sum("sdp_ipm" in s.message for s in rec.solutions)
     wall = statistics.median(walls)
     print(f"scenario {scenario.name}: {scenario.stop_time:g} s simulated, {args.repeat} runs")
     print(f"machine  {platform.processor() or platform.machine()}, Python {platform.python_version()}")
@@ -64,7 +69,8 @@ def main() -> None:
         it = np.array(iterations)
         print(f"LMI solve [ms]      median {np.median(st):.2f}  p95 {np.percentile(st, 95):.2f}  "
               f"p99 {np.percentile(st, 99):.2f}  max {st.max():.2f}  ({st.size} solves)")
-        print(f"Clarabel iterations median {np.median(it):.0f}  max {it.max()}")
+        print(f"solver iterations   median {np.median(it):.0f}  max {it.max()}")
+        print(f"solved by sdp_ipm   {by_ipm} of {st.size} (the rest: Clarabel)")
         print(f"solves per instant  {statistics.median(per_instant):.3f}")
         inst = np.array(instant_times) * 1e3
         print(f"LMI time per instant [ms]  median {np.median(inst):.2f}  p99 {np.percentile(inst, 99):.2f}  "
@@ -79,19 +85,23 @@ def main() -> None:
 
 
 def compare_formulations(controller: MovingHorizonHinf) -> None:
-    """Solve every instance of the run with both formulations, interleaved, and print the ratio."""
+    """Solve every instance of the run with each solver path, interleaved, and print the ratios."""
+    from fmu_controller.lmi import HinfLMI
     from fmu_controller.lmi_cvxpy import CvxpyHinfLMI
 
-    direct = controller.lmi
-    cvx = CvxpyHinfLMI(direct.model, direct.r_c, direct.q1, direct.q2, direct.margin, direct.check_tol)
+    ours = controller.lmi
+    args = (ours.model, ours.r_c, ours.q1, ours.q2, ours.margin, ours.check_tol)
+    solvers = {"controller": ours, "clarabel": HinfLMI(*args, native=False), "cvxpy": CvxpyHinfLMI(*args)}
     instances = [rec.data for rec in controller.records if rec.data is not None]
-    cvx.solve(instances[0])  # the first cvxpy solve compiles the problem
-    times: dict[str, list[float]] = {"direct": [], "cvxpy": []}
+    solvers["cvxpy"].solve(instances[0])  # the first cvxpy solve compiles the problem
+    times: dict[str, list[float]] = {name: [] for name in solvers}
     for data in instances:
-        times["direct"].append(direct.solve(data).solve_time)
-        times["cvxpy"].append(cvx.solve(data).solve_time)
-    d, c = (statistics.median(times[k]) * 1e3 for k in ("direct", "cvxpy"))
-    print(f"formulations [ms]   direct {d:.2f}  cvxpy {c:.2f}  cvxpy/direct {c / d:.2f}  "
+        for name, solver in solvers.items():
+            times[name].append(solver.solve(data).solve_time)
+    med = {name: statistics.median(t) * 1e3 for name, t in times.items()}
+    print(f"formulations [ms]   controller {med['controller']:.2f}  Clarabel alone {med['clarabel']:.2f}  "
+          f"cvxpy {med['cvxpy']:.2f}  Clarabel/controller {med['clarabel'] / med['controller']:.2f}  "
+          f"cvxpy/controller {med['cvxpy'] / med['controller']:.2f}  "
           f"({len(instances)} instances, interleaved)")
 
 

@@ -1,4 +1,5 @@
-"""The LMI problem (31) solved at each sampling instant, handed to Clarabel as conic data.
+"""The LMI problem (31) solved at each sampling instant, as conic data for the controller's own
+interior-point method and for Clarabel.
 
 Decision variables: Q = Qᵀ (5×5), Y (2×5), g = γ², r; 27 scalars. With the data of
 one sampling instant t_k (A_k, x_e(t_k), u_jk,max of (13), and P_{k−1}, p_{k−1}):
