@@ -120,6 +120,10 @@ def source_files() -> list[Path]:
     return sorted([*packaged, *(ROOT / name for name in COSIM_FILES)])
 
 
+#: The C source of the compiled library of :func:`native_files`.
+NATIVE_SOURCE = ROOT / "fmu_controller" / "sdp_ipm.c"
+
+
 def native_files() -> list[Path]:
     """The compiled libraries that go into every FMU as they are: the controller's
     interior-point method (``fmu_controller/_sdp_ipm*.so``, built by ``pip install``). Without
@@ -132,7 +136,7 @@ def content_hash() -> str:
     import pythonfmu
 
     digest = hashlib.sha256()
-    for path in [*source_files(), *native_files(), Path(__file__).resolve()]:
+    for path in [*source_files(), NATIVE_SOURCE, *native_files(), Path(__file__).resolve()]:
         digest.update(path.relative_to(ROOT).as_posix().encode())
         digest.update(path.read_bytes())
     digest.update(pythonfmu.__version__.encode())
@@ -272,9 +276,13 @@ def build(names: list[str], out_dir: Path, clean: bool = False, log=print) -> li
     out_dir.mkdir(parents=True, exist_ok=True)
     key = content_hash()
     package = f"wmr_{key}"
-    if not native_files():
+    native = native_files()
+    if not native:
         log("build_fmu: the controller's interior-point method is not compiled (install the project "
             "with pip to build fmu_controller/_sdp_ipm); the controller FMUs will solve with Clarabel alone")
+    elif any(p.stat().st_mtime < NATIVE_SOURCE.stat().st_mtime for p in native):
+        log(f"build_fmu: {native[0].name} is older than fmu_controller/sdp_ipm.c; run `pip install -e .` "
+            "again to rebuild it (the FMUs get the library as it is)")
     paths = []
     for name in names:
         spec = FMUS[name]

@@ -11,8 +11,9 @@ Nesterov–Todd scaled predictor-corrector method written for blocks of at most 
 ever claims optimality: an iteration limit, a likely infeasible problem or a numerical failure
 is reported, and the caller hands that instance to Clarabel, which decides.
 
-Without the compiled library (sources run without installing), :func:`load` returns None and
-the controller uses Clarabel alone.
+Without the compiled library (sources run without installing, no C compiler at install),
+:func:`load` returns None and the controller uses Clarabel alone. Built and run on Linux x86-64
+only so far.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from __future__ import annotations
 import ctypes
 import functools
 from dataclasses import astuple, dataclass
+from importlib.machinery import EXTENSION_SUFFIXES
 from pathlib import Path
 
 import numpy as np
@@ -59,7 +61,8 @@ class IPMSettings:
 
 def library_path() -> Path | None:
     """The compiled sdp_ipm.c next to this module, or None."""
-    found = sorted(Path(__file__).resolve().parent.glob("_sdp_ipm*.so"))
+    here = Path(__file__).resolve().parent
+    found = sorted(p for suffix in EXTENSION_SUFFIXES for p in here.glob(f"_sdp_ipm*{suffix}"))
     return found[0] if found else None
 
 
@@ -114,6 +117,10 @@ class ConicIPM:
         self.c = np.ascontiguousarray(c, dtype=float)
         self.n = self.c.size
         self.m = int(sum(k * (k + 1) // 2 for k in block_sizes))
+        self.nnz = int(self.colptr[-1]) if self.colptr.size else 0
+        if self.colptr.shape != (self.n + 1,) or self.rowidx.shape != (self.nnz,):
+            raise ValueError(f"G: colptr must have n + 1 = {self.n + 1} entries and rowidx colptr[-1] "
+                             f"(got {self.colptr.size} and {self.rowidx.size})")
         self.settings = np.array(astuple(settings or IPMSettings()), dtype=float)
         self._s, self._z, self.info = np.zeros(self.m), np.zeros(self.m), np.zeros(6)
 
@@ -121,6 +128,9 @@ class ConicIPM:
         """(code, z (n,), iterations) for G's stored entries ``values`` (nnz,) and h (m,)."""
         values = np.ascontiguousarray(values, dtype=float)
         h = np.ascontiguousarray(h, dtype=float)
+        if values.shape != (self.nnz,) or h.shape != (self.m,):
+            raise ValueError(f"values must have {self.nnz} entries and h {self.m} "
+                             f"(got {values.size} and {h.size})")
         x = np.zeros(self.n)
         code = self._fn(
             self.n, self.m, self.sizes.size, _ptr(self.sizes), _ptr(self.colptr), _ptr(self.rowidx),

@@ -121,6 +121,8 @@ class LMISolution:
         Q: (5, 5) or None.  Y: (2, 5) or None.  g: γ² or NaN.  r: r or NaN.
         iterations: solver iterations.  solve_time: wall time of the solve call [s].
         message: the solver's status text.
+        solver: "sdp_ipm" (the controller's interior-point method) or "clarabel": which
+            returned the point or the verdict.
     """
 
     status: str
@@ -131,6 +133,7 @@ class LMISolution:
     iterations: int
     solve_time: float
     message: str
+    solver: str = "clarabel"
 
     @property
     def ok(self) -> bool:
@@ -417,20 +420,22 @@ class _ConicForm:
         self._solver = clarabel.DefaultSolver(self._P, self.c, A, b, self.cones, self.settings)
         return self._solver
 
-    def solve(self, data: LMIData) -> _Outcome:
+    def solve(self, data: LMIData, native: bool = True) -> _Outcome:
         """This problem solved for the data of one instant: by the controller's interior-point
-        method, or, where that does not reach the optimum, by Clarabel."""
+        method (unless ``native`` is False), or, where that does not reach the optimum, by
+        Clarabel."""
         b = self.constant(data)
         values = self.values(data.A)
         reason, spent = None, 0
-        if self._ipm is not None:
+        if self._ipm is not None and native:
             try:
                 code, z, spent = self._ipm.solve(values, b)
             except Exception as exc:  # whatever went wrong, Clarabel decides
                 code, reason = ipm.NUMERICAL, f"{type(exc).__name__}: {exc}"
-            if code == ipm.SOLVED:
-                return _Outcome("Solved", z, spent, "Solved (interior point of fmu_controller/sdp_ipm.c)")
-            reason = reason or ipm.REASONS.get(code, f"code {code}")
+            if code == ipm.SOLVED and np.all(np.isfinite(z)):
+                return _Outcome("Solved", z, spent, "Solved (interior point of fmu_controller/sdp_ipm.c)",
+                                "sdp_ipm")
+            reason = reason or ipm.REASONS.get(code, f"not finite (code {code})")
         try:
             if self._solver is None:
                 A = _CscMatrix((self.m, self.n_vars), values, self.indices, self.indptr)
@@ -444,18 +449,20 @@ class _ConicForm:
             raise
         text = str(result.status).rsplit(".", 1)[-1]
         message = text if reason is None else f"{text} (Clarabel; the interior point method: {reason})"
-        return _Outcome(text, np.asarray(result.x, dtype=float), spent + int(result.iterations), message)
+        return _Outcome(text, np.asarray(result.x, dtype=float), spent + int(result.iterations), message,
+                        "clarabel")
 
 
 @dataclass(frozen=True)
 class _Outcome:
     """A solve of one problem: Clarabel's status text, the point z (n_vars,), the iterations
-    of every method tried, and what to report."""
+    of every method tried, what to report, and which solver gave the result."""
 
     status: str
     z: np.ndarray
     iterations: int
     message: str
+    solver: str
 
 
 #: Settings that let one Clarabel solver serve every instant (DefaultSolver.update): Clarabel
@@ -512,12 +519,13 @@ class HinfLMI:
             for bounded in (False, True)
         }
 
-    def solve(self, data: LMIData) -> LMISolution:
-        """Solve (31) (``data.r_max`` given) or the least-r problem (``r_max`` None)."""
+    def solve(self, data: LMIData, native: bool = True) -> LMISolution:
+        """Solve (31) (``data.r_max`` given) or the least-r problem (``r_max`` None); with
+        ``native`` False by Clarabel alone."""
         form = self._forms[(data.dissipation is not None, data.r_max is not None)]
         start = time.perf_counter()
         try:
-            result = form.solve(data)
+            result = form.solve(data, native)
         except (KeyboardInterrupt, SystemExit, GeneratorExit):
             raise
         except BaseException as exc:  # anything, a Rust panic included (a BaseException): a
@@ -530,9 +538,25 @@ class HinfLMI:
         if status in ("optimal", "inaccurate") and (z.shape != (form.n_vars,) or not np.all(np.isfinite(z))):
             status = "failed"
         if status not in ("optimal", "inaccurate"):
-            return LMISolution(status, None, None, np.nan, np.nan, result.iterations, elapsed, result.message)
+            return LMISolution(status, None, None, np.nan, np.nan, result.iterations, elapsed, result.message,
+                               result.solver)
         Q, Y, g, r = unpack(z)
-        return LMISolution(status, Q, Y, g, r, result.iterations, elapsed, result.message)
+        return LMISolution(status, Q, Y, g, r, result.iterations, elapsed, result.message, result.solver)
+
+    def solve_valid(self, data: LMIData) -> tuple[LMISolution | None, list[LMISolution]]:
+        """Solve (31) and check the point: (the point that passes :meth:`check_solution`, or
+        None; every solution computed). A point of the interior-point method that fails the
+        check is solved for again by Clarabel alone, which then decides."""
+        sol = self.solve(data)
+        tried = [sol]
+        if sol.ok and not self.check_solution(data, sol):
+            return sol, tried
+        if sol.solver == "sdp_ipm":
+            sol = self.solve(data, native=False)
+            tried.append(sol)
+            if sol.ok and not self.check_solution(data, sol):
+                return sol, tried
+        return None, tried
 
     def lmi_matrices(self, data: LMIData, sol: LMISolution) -> dict[str, np.ndarray]:
         """The numerical matrices of every inequality of (31) at a solution (for the check)."""

@@ -162,10 +162,10 @@ class MovingHorizonHinf:
             if not least.ok:
                 return None, data, 0.0, solutions
         if least is None or least.r <= r_c:
-            sol = self.lmi.solve(data)
-            solutions.append(sol)
-            if sol.ok and not self.lmi.check_solution(data, sol):
-                return sol, data, 0.0, solutions
+            valid, tried = self.lmi.solve_valid(data)
+            solutions += tried
+            if valid is not None:
+                return valid, data, 0.0, solutions
         if least is None:
             least = self.lmi.solve(LMIData(A, x_e, u_max, dissipation, None))
             solutions.append(least)
@@ -174,10 +174,8 @@ class MovingHorizonHinf:
         # the least feasible ε; at least the margin, since ε = 0 itself gave no valid point
         eps = max(self.config.eps_margin, least.r * (1.0 + self.config.eps_margin) / r_c - 1.0)
         data = LMIData(A, x_e, u_max, dissipation, r_c * (1.0 + eps))
-        sol = self.lmi.solve(data)
-        solutions.append(sol)
-        accepted = sol if sol.ok and not self.lmi.check_solution(data, sol) else None
-        return accepted, data, eps, solutions
+        accepted, tried = self.lmi.solve_valid(data)
+        return accepted, data, eps, solutions + tried
 
     def _sample(
         self, t: float, xi: np.ndarray, xi_d: np.ndarray, u_d: np.ndarray, u_max: np.ndarray

@@ -1,5 +1,6 @@
 /* A primal-dual interior-point method for small semidefinite programs: the controller's
- * solver for (31) (fmu_controller/ipm.py builds it and calls it through ctypes).
+ * solver for (31) (built by setup.py, called through ctypes by fmu_controller/ipm.py; built
+ * and run on Linux x86-64 only so far).
  *
  *     minimise  cᵀx   subject to   G x + s = h,   s ∈ K = S₊^{n_1} × … × S₊^{n_p}
  *
@@ -555,17 +556,22 @@ static void into_cone(const Problem *P, double *v) {
 /*
  * Solve the problem. Arguments:
  *   n, m: variables and rows; nblocks, sizes: the blocks of K in order (Σ n_b(n_b+1)/2 = m);
- *   colptr (n+1,), rowidx, val: G in compressed sparse columns; h (m,), c (n,);
- *   settings (6,): tol_gap_abs, tol_gap_rel, tol_feas, max_iter, step fraction,
- *                  static regularisation δ;
+ *   colptr (n+1,), rowidx, val: G in compressed sparse columns, the rows of a column
+ *                  increasing; h (m,), c (n,);
+ *   settings (6,): tol_gap_abs, tol_gap_rel, tol_feas (≥ 0), max_iter (0 … 1000), step
+ *                  fraction (0 < · < 1), static regularisation δ (≥ 0);
  *   x (n,), s (m,), z (m,): the point reached;
  *   info (6,): iterations, primal objective, dual objective, primal and dual residual, sᵀz.
  * Returns one of the IPM_* codes.
  */
+#if defined(_WIN32)
+__declspec(dllexport)
+#endif
 int sdp_ipm_solve(int n, int m, int nblocks, const int *sizes, const int *colptr, const int *rowidx,
                   const double *val, const double *h, const double *c, const double *settings, double *x,
                   double *s, double *z, double *info) {
-    if (n < 1 || n > MAX_VARS || nblocks < 1 || colptr[0] != 0) return IPM_BAD_INPUT;
+    for (int i = 0; i < 6; i++) info[i] = (i == 0) ? 0.0 : NAN; /* until an iterate has them */
+    if (n < 1 || n > MAX_VARS || nblocks < 1 || m < 1 || colptr[0] != 0) return IPM_BAD_INPUT;
     int total = 0, nu = 0;
     for (int k = 0; k < nblocks; k++) {
         if (sizes[k] < 1 || sizes[k] > MAX_N) return IPM_BAD_INPUT;
@@ -573,12 +579,20 @@ int sdp_ipm_solve(int n, int m, int nblocks, const int *sizes, const int *colptr
         nu += sizes[k];
     }
     if (total != m) return IPM_BAD_INPUT;
-    for (int k = 0; k < colptr[n]; k++)
-        if (rowidx[k] < 0 || rowidx[k] >= m || !isfinite(val[k])) return IPM_BAD_INPUT;
+    for (int j = 0; j < n; j++) {
+        if (!isfinite(c[j]) || colptr[j + 1] < colptr[j]) return IPM_BAD_INPUT;
+        for (int k = colptr[j]; k < colptr[j + 1]; k++) /* rows in range, increasing in a column */
+            if (rowidx[k] < 0 || rowidx[k] >= m || (k > colptr[j] && rowidx[k] <= rowidx[k - 1]) ||
+                !isfinite(val[k]))
+                return IPM_BAD_INPUT;
+    }
     for (int i = 0; i < m; i++)
         if (!isfinite(h[i])) return IPM_BAD_INPUT;
-    for (int j = 0; j < n; j++)
-        if (!isfinite(c[j]) || colptr[j + 1] < colptr[j]) return IPM_BAD_INPUT;
+    for (int i = 0; i < 6; i++)
+        if (!isfinite(settings[i])) return IPM_BAD_INPUT;
+    if (settings[0] < 0 || settings[1] < 0 || settings[2] < 0 || settings[3] < 0 || settings[3] > 1000 ||
+        !(settings[4] > 0 && settings[4] < 1) || settings[5] < 0)
+        return IPM_BAD_INPUT;
     const double tol_abs = settings[0], tol_rel = settings[1], tol_feas = settings[2];
     const int max_iter = (int)settings[3];
     const double fraction = settings[4];

@@ -48,7 +48,7 @@ def test_the_package_builds_the_method_and_the_controller_uses_it(lib) -> None:
     assert lmi.native is not None
     xi_d, u_d = EightReference(P).at(3.0)
     sol = lmi.solve(LMIData(state_matrix(xi_d), XE0 * 0.1, 4.0 - np.abs(u_d), None, 1.0))
-    assert sol.status == "optimal" and "sdp_ipm" in sol.message
+    assert sol.status == "optimal" and sol.solver == "sdp_ipm" and "sdp_ipm.c" in sol.message
 
 
 @pytest.mark.parametrize("seed", range(5))
@@ -93,9 +93,9 @@ def test_it_never_claims_a_problem_without_an_optimum(lib, G, h, c, why: str) ->
 def test_bad_input_is_refused_not_read(lib) -> None:
     G = np.array([[1.0], [1.0]])
     colptr, rows, values = csc(G)
-    code, _, _ = ipm.ConicIPM(lib, [1], colptr, rows, np.array([1.0])).solve(values, np.ones(2))
+    code, _, _ = ipm.ConicIPM(lib, [1], colptr, rows, np.array([1.0])).solve(values, np.ones(1))
     assert code == ipm.BAD_INPUT  # a row index beyond the one row that K has
-    code, _, _ = ipm.ConicIPM(lib, [17], colptr, rows, np.array([1.0])).solve(values, np.ones(2))
+    code, _, _ = ipm.ConicIPM(lib, [17], colptr, rows, np.array([1.0])).solve(values, np.ones(17 * 18 // 2))
     assert code == ipm.BAD_INPUT  # a block larger than the method's 16 rows
     nan = np.array([1.0, np.nan])
     code, _, _ = ipm.ConicIPM(lib, [1, 1], colptr, rows, np.array([1.0])).solve(values, nan)
@@ -132,7 +132,7 @@ def test_same_optimum_as_clarabel_on_31() -> None:
         assert a.status == b.status, (data, a.message, b.message)
         if not a.ok:
             continue
-        assert "sdp_ipm" in a.message and "sdp_ipm" not in b.message
+        assert (a.solver, b.solver) == ("sdp_ipm", "clarabel")
         assert native.check_solution(data, a) == [] and clarabel.check_solution(data, b) == []
         cost = (lambda s: 2.0 * s.r + s.g) if data.r_max is not None else (lambda s: s.r + 1e-6 * s.g)
         assert cost(a) == pytest.approx(cost(b), rel=1e-7, abs=1e-9)
@@ -148,5 +148,44 @@ def test_an_instance_it_does_not_solve_goes_to_clarabel() -> None:
     x_e = np.array([0.05, -0.1, 0.1, 0.05, -0.05])
     least = lmi.solve(LMIData(state_matrix(xi_d), x_e, 4.0 - np.abs(u_d), None, None))
     sol = lmi.solve(LMIData(state_matrix(xi_d), x_e, 4.0 - np.abs(u_d), 0.5 * least.r, 1.0))
-    assert sol.status == "infeasible"
+    assert sol.status == "infeasible" and sol.solver == "clarabel"
     assert "Clarabel" in sol.message and "interior point method" in sol.message
+
+
+def test_a_point_failing_the_check_is_solved_for_again_by_clarabel(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Should the method return a point that does not pass the check of (31), Clarabel solves
+    the instance again and its point is the one used."""
+    real = ipm.ConicIPM.solve
+
+    def off_by_a_little(self, values, h):
+        code, z, iterations = real(self, values, h)
+        z = z.copy()
+        z[15:25] *= 1.5  # Y: (12d) fails
+        return code, z, iterations
+
+    monkeypatch.setattr(ipm.ConicIPM, "solve", off_by_a_little)
+    lmi = HinfLMI(ErrorModel.from_parameters(P, (2, 2, 0.7, 0.5, 0.5)), 1.0, 2.0, 1.0, 1e-6, 1e-7)
+    xi_d, u_d = EightReference(P).at(3.0)
+    data = LMIData(state_matrix(xi_d), XE0 * 0.1, 4.0 - np.abs(u_d), None, 1.0)
+    valid, tried = lmi.solve_valid(data)
+    assert [s.solver for s in tried] == ["sdp_ipm", "clarabel"]
+    assert lmi.check_solution(data, tried[0]) != []
+    assert valid is tried[1] and lmi.check_solution(data, valid) == []
+
+
+def test_shapes_are_checked_before_the_call(lib) -> None:
+    colptr, rows, values = csc(np.array([[1.0], [1.0]]))
+    solver = ipm.ConicIPM(lib, [1, 1], colptr, rows, np.array([1.0]))
+    with pytest.raises(ValueError, match="h 2"):
+        solver.solve(values, np.ones(3)[:1])
+    with pytest.raises(ValueError, match="colptr"):
+        ipm.ConicIPM(lib, [1, 1], colptr[:1], rows, np.array([1.0]))
+
+
+def test_unsorted_rows_and_bad_settings_are_refused(lib) -> None:
+    G = np.array([[1.0], [1.0]])
+    solver = ipm.ConicIPM(lib, [1, 1], np.array([0, 2]), np.array([1, 0]), np.array([1.0]))
+    assert solver.solve(np.ones(2), np.ones(2))[0] == ipm.BAD_INPUT  # rows of a column not increasing
+    colptr, rows, values = csc(G)
+    bad = ipm.ConicIPM(lib, [1, 1], colptr, rows, np.array([1.0]), ipm.IPMSettings(step_fraction=1.5))
+    assert bad.solve(values, np.ones(2))[0] == ipm.BAD_INPUT

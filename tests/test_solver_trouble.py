@@ -29,12 +29,12 @@ def broken_solve(kind: str):
     """HinfLMI.solve that, inside BROKEN, reports infeasible or returns a point failing the check."""
     real = HinfLMI.solve
 
-    def solve(self: HinfLMI, data):
+    def solve(self: HinfLMI, data, native: bool = True):
         if not BROKEN[0] <= CLOCK[0] < BROKEN[1]:
-            return real(self, data)
+            return real(self, data, native)
         if kind == "infeasible":
             return LMISolution("infeasible", None, None, math.nan, math.nan, 3, 0.0, "forced")
-        good = real(self, data)  # "inaccurate": a point that fails the eigenvalue check
+        good = real(self, data, native)  # "inaccurate": a point that fails the eigenvalue check
         return replace(good, status="inaccurate", Y=None if good.Y is None else good.Y * 100.0)
 
     return solve
@@ -116,7 +116,8 @@ def test_a_failing_interior_point_method_leaves_the_instances_to_clarabel(monkey
         assert not out.status & Status.SOLVER_FAILED, (t, out.status)
         robot.set_inputs(out.tau, np.zeros(2))
         robot.do_step(0.2)
-    messages = {t: rec.accepted.message for rec in ctrl.records if rec.accepted is not None for t in [rec.t]}
-    for t, message in messages.items():
-        inside = BROKEN[0] <= t < BROKEN[1]
-        assert ("OSError" in message) == inside and ("sdp_ipm" in message) != inside, (t, message)
+    for rec in ctrl.records:
+        inside = BROKEN[0] <= rec.t < BROKEN[1]
+        assert rec.accepted is not None
+        assert rec.accepted.solver == ("clarabel" if inside else "sdp_ipm"), (rec.t, rec.accepted.message)
+        assert ("OSError" in rec.accepted.message) == inside, (rec.t, rec.accepted.message)
