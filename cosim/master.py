@@ -114,14 +114,21 @@ class _Read:
     """One batched read of a slave's outputs in a plan (see :class:`Execution`).
 
     ``flush_if``: its inputs that the outputs read depend on; a pending write of any of them
-    is set first. ``feeds``: the connections its values go on to, as (output, target, input,
-    manipulator or None), those into slaves that are due only.
+    is set first. ``feeds``: the connections its values go on to, as (position of the output
+    in ``outputs``, target, input, manipulator or None), those into slaves that are due only.
+    ``keys``: the (instance, output) keys of :attr:`Execution.values` it sets, in order.
+    ``call``: the slave's reader of ``outputs`` (set when the plan is made).
     """
 
     name: str
     outputs: list[str]
     flush_if: frozenset[str]
-    feeds: list[tuple[str, str, str, Manipulator | None]]
+    feeds: list[tuple[int, str, str, Manipulator | None]]
+    keys: list[tuple[str, str]] = field(init=False)
+    call: Callable[[], list[float]] | None = field(init=False, default=None)
+
+    def __post_init__(self) -> None:
+        self.keys = [(self.name, o) for o in self.outputs]
 
 
 @dataclass
@@ -203,7 +210,11 @@ class Execution:
             for name, m in self.members.items()
         }
         self._plans: dict[tuple[bool, ...], _Plan] = {}
+        self._last_plan: tuple[int, _Plan | None] = (-1, None)
         self._pending: dict[str, dict[str, float]] = {name: {} for name in self.members}
+        # the input values last set on each slave: an input whose value did not change is not
+        # set again (an FMI 2.0 input keeps its value until it is set)
+        self._written: dict[str, dict[str, float]] = {name: {} for name in self.members}
 
     def _parameter_value(self, name: str, var: str) -> float:
         member = self.members[name]
@@ -214,11 +225,14 @@ class Execution:
 
     # -- plans -------------------------------------------------------------------------
     def _plan(self, n: int) -> _Plan:
+        if n == self._last_plan[0]:  # exchange and step of one point ask in turn
+            return self._last_plan[1]
         key = tuple(n % m.every == 0 for m in self.members.values())
         plan = self._plans.get(key)
         if plan is None:
             due = {name for name, is_due in zip(self.members, key, strict=True) if is_due}
             plan = self._plans[key] = self._make_plan(due)
+        self._last_plan = (n, plan)
         return plan
 
     def _make_plan(self, due: set[str]) -> _Plan:
@@ -253,7 +267,7 @@ class Execution:
                     if v not in outputs and (source, v) not in read and deps[v].isdisjoint(later)
                 ]
                 feeds = [
-                    (c.output, c.target, c.input, self.manipulators.get((c.target, c.input)))
+                    (outputs.index(c.output), c.target, c.input, self.manipulators.get((c.target, c.input)))
                     for c in conns
                     if c.target in due
                 ]
@@ -271,6 +285,8 @@ class Execution:
     # -- life cycle ------------------------------------------------------------------
     def initialize(self) -> None:
         """Instantiate every slave, set its parameters and initialise it at t = 0."""
+        for written in self._written.values():
+            written.clear()  # new instances: nothing set on them yet
         for name, m in self.members.items():
             m.slave.instantiate()
             m.slave.setup_experiment(0.0)
@@ -296,21 +312,28 @@ class Execution:
 
     # -- one communication point ----------------------------------------------------------
     def _flush(self, name: str) -> None:
-        """Set the inputs of ``name`` written since its last set, in one call."""
+        """Set the inputs of ``name`` written since its last set whose values changed, in one call."""
         pending = self._pending[name]
         if pending:
-            member = self.members[name]
-            start = time.perf_counter()
-            member.slave.writer(tuple(pending))(list(pending.values()))
-            member.time_in_calls += time.perf_counter() - start
+            written = self._written[name]
+            changed = {k: v for k, v in pending.items() if written.get(k) != v}  # NaN: always set
             pending.clear()
+            if changed:
+                member = self.members[name]
+                start = time.perf_counter()
+                member.slave.writer(tuple(changed))(list(changed.values()))
+                member.time_in_calls += time.perf_counter() - start
+                written.update(changed)
 
     def _read(self, read: _Read) -> list[float]:
-        if not read.flush_if.isdisjoint(self._pending[read.name]):
+        if read.flush_if and not read.flush_if.isdisjoint(self._pending[read.name]):
             self._flush(read.name)
         member = self.members[read.name]
+        call = read.call
+        if call is None:
+            call = read.call = member.slave.reader(read.outputs)
         start = time.perf_counter()
-        got = member.slave.reader(read.outputs)()
+        got = call()
         member.time_in_calls += time.perf_counter() - start
         return got
 
@@ -321,41 +344,39 @@ class Execution:
         """
         t = n * self.base_step
         plan = self._plan(n)
-        values = self._pending
-        parameters: dict[str, dict[str, float]] = {}
+        pending, values = self._pending, self.values
+        parameters: dict[str, dict[str, float]] | None = None
         for key, is_parameter in plan.unconnected:
             value = self.manipulators[key](t, self._base[key])
             if not is_parameter:
-                values[key[0]][key[1]] = value
-            elif self.values.get(key) != value:  # a parameter: set when it changes
+                pending[key[0]][key[1]] = value
+            elif values.get(key) != value:  # a parameter: set when it changes
+                parameters = parameters or {}
                 parameters.setdefault(key[0], {})[key[1]] = value
-            self.values[key] = value
-        for target, written in parameters.items():
+            values[key] = value
+        for target, written in (parameters or {}).items():
             member = self.members[target]
             start = time.perf_counter()
             member.slave.set(list(written), list(written.values()))
             member.time_in_calls += time.perf_counter() - start
         for source_output, target, input_, manipulate in plan.held:
-            value = self.values[source_output]
+            value = values[source_output]
             if manipulate is not None:
                 value = manipulate(t, value)
-            values[target][input_] = value
-            self.values[(target, input_)] = value
+            pending[target][input_] = value
+            values[(target, input_)] = value
         for level in plan.levels:
             for read in level:
-                got = dict(zip(read.outputs, self._read(read), strict=True))
-                source = read.name
-                for output, value in got.items():
-                    self.values[(source, output)] = value
-                for output, target, input_, manipulate in read.feeds:
-                    value = got[output]
+                got = self._read(read)
+                values.update(zip(read.keys, got, strict=True))
+                for i, target, input_, manipulate in read.feeds:
+                    value = got[i]
                     if manipulate is not None:
                         value = manipulate(t, value)
-                    values[target][input_] = value
-                    self.values[(target, input_)] = value
+                    pending[target][input_] = value
+                    values[(target, input_)] = value
         for read in plan.final:
-            name = read.name
-            self.values.update(zip(((name, v) for v in read.outputs), self._read(read), strict=True))
+            values.update(zip(read.keys, self._read(read), strict=True))
         return t
 
     def step(self, n: int, t: float) -> None:

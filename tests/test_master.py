@@ -72,12 +72,13 @@ def counted(slave, calls: Counter) -> None:
     slave.reader, slave.writer, slave.do_step = counting_reader, counting_writer, counting_step
 
 
-def test_the_robot_gets_one_set_and_one_get_per_base_step(built_fmus: dict[str, Path]) -> None:  # noqa: F811
-    """The paper's loop, 1 s: per base step the robot's four inputs (w1, w2 from the
-    disturbances, tau1, tau2 from the controller) are set in one call and its outputs read in
-    one; only at the controller's 0.2 s points, where the torques are new, are the state (for
-    the controller) and the applied torques (after) two reads. The controller is called at its
-    points only, its outputs read once."""
+def test_the_robot_gets_one_get_per_base_step_and_a_set_when_an_input_changes(built_fmus: dict[str, Path]) -> None:  # noqa: F811, E501
+    """The paper's loop, 1 s: per base step the robot's outputs are read in one call; its four
+    inputs (w1, w2 from the disturbances, tau1, tau2 from the controller) are set in one call
+    where any changed, here at the first point (all four) and where the controller's torques
+    are new (tau1, tau2: the disturbances are zero until 15 s). Only at the controller's 0.2 s
+    points are the state (for the controller) and the applied torques (after) two reads. The
+    controller is called at its points only, its outputs read once."""
     scenario = dataclasses.replace(load_scenario(SCENARIOS / "paper_fig4.toml"), stop_time=1.0)
     execution, _ = build_execution(scenario, next(iter(built_fmus.values())).parent)
     plant, controller = Counter(), Counter()
@@ -90,8 +91,8 @@ def test_the_robot_gets_one_set_and_one_get_per_base_step(built_fmus: dict[str, 
     initial = 1  # at initialisation: the parameters set, the start values of the recorded inputs read
     points = 6  # t = 0, 0.2, …, 1.0
     assert plant["step"] == steps and plant["get"] == initial + exchanges + points
-    assert plant["set"] == initial + exchanges
-    assert plant["set w1,w2,tau1,tau2"] == exchanges
+    assert plant["set"] == initial + points
+    assert plant["set w1,w2,tau1,tau2"] == 1 and plant["set tau1,tau2"] == points - 1
     assert controller["set"] == initial + points and controller["step"] == points - 1
     assert controller["get"] == initial + points  # the torques for the robot and the rest, at once
 
