@@ -123,6 +123,10 @@ class ConicIPM:
                              f"(got {self.colptr.size} and {self.rowidx.size})")
         self.settings = np.array(astuple(settings or IPMSettings()), dtype=float)
         self._s, self._z, self.info = np.zeros(self.m), np.zeros(self.m), np.zeros(6)
+        # the pointers of the arrays that do not change from call to call, made once
+        self._fixed = (_ptr(self.sizes), _ptr(self.colptr), _ptr(self.rowidx))
+        self._tail = (_ptr(self.c), _ptr(self.settings))
+        self._out = (_ptr(self._s), _ptr(self._z), _ptr(self.info))
 
     def solve(self, values: np.ndarray, h: np.ndarray) -> tuple[int, np.ndarray, int]:
         """(code, z (n,), iterations) for G's stored entries ``values`` (nnz,) and h (m,)."""
@@ -132,9 +136,6 @@ class ConicIPM:
             raise ValueError(f"values must have {self.nnz} entries and h {self.m} "
                              f"(got {values.size} and {h.size})")
         x = np.zeros(self.n)
-        code = self._fn(
-            self.n, self.m, self.sizes.size, _ptr(self.sizes), _ptr(self.colptr), _ptr(self.rowidx),
-            _ptr(values), _ptr(h), _ptr(self.c), _ptr(self.settings), _ptr(x), _ptr(self._s), _ptr(self._z),
-            _ptr(self.info),
-        )
+        code = self._fn(self.n, self.m, self.sizes.size, *self._fixed, _ptr(values), _ptr(h), *self._tail,
+                        _ptr(x), *self._out)
         return int(code), x, int(self.info[0])
