@@ -20,7 +20,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from cosim.signals import Signal
+from cosim.signals import Signal, WindowedSignal
 from fmu_controller.base import same_instant
 
 ACTIONS: tuple[str, ...] = ("override", "bias", "scale", "hold", "reset")
@@ -59,9 +59,19 @@ class InputManipulator:
 
     def __post_init__(self) -> None:
         self.events = sorted(self.events, key=lambda e: e.time)
+        # Where no signal is on and no event acts, the input is its connected value: the
+        # windows of the signals (all zero outside start ≤ t ≤ stop), to skip evaluating them.
+        windowed = all(isinstance(s, WindowedSignal) for s in self.signals)
+        self._quiet: tuple[float, float] | None = None
+        if windowed and not self.events:
+            starts, stops = [s.start for s in self.signals], [s.stop for s in self.signals]
+            self._quiet = (min(starts, default=math.inf), max(stops, default=-math.inf))
 
     def __call__(self, t: float, value: float | None) -> float:
         """The value the input gets at t, given what its connection delivers (None: nothing)."""
+        quiet = self._quiet
+        if quiet is not None and not (quiet[0] <= t <= quiet[1]):
+            return (0.0 if value is None else value) + 0.0  # + fsum of zeros: the same double
         u = (0.0 if value is None else value) + math.fsum([s.value(t) for s in self.signals])
         for i, event in enumerate(self.events):
             if not event.active(t) or self._cancelled(i, t):

@@ -20,6 +20,7 @@ and a loop in it (an algebraic loop) is refused. No connection adds a delay.
 
 from __future__ import annotations
 
+import operator
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -186,6 +187,8 @@ class Execution:
         self.levels = dependency_levels(self.members, connections, self._depends)
         self.manipulators = dict(manipulators)
         self.recorded = list(recorded)
+        # the row in one call (itemgetter of two keys or more returns a tuple)
+        self._recorded_values = operator.itemgetter(*self.recorded) if len(self.recorded) >= 2 else None
         for name, var in [*self.manipulators, *self.recorded]:
             if var not in self.members[name].slave.variables:
                 raise ValueError(f"{name} has no variable {var!r} ({self.members[name].slave.path.name})")
@@ -398,8 +401,9 @@ class Execution:
 
     def row(self, t: float) -> list[float]:
         """The recorded values at t, after "time"."""
-        values = self.values
-        return [t, *[values[key] for key in self.recorded]]
+        if self._recorded_values is None:
+            return [t, *(self.values[key] for key in self.recorded)]
+        return [t, *self._recorded_values(self.values)]
 
     def run(
         self,

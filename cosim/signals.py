@@ -90,7 +90,7 @@ class WindowedSignal(ABC):
         """The signal at time ``t`` [s] (0 outside the window, without evaluating it)."""
         if not (self.start <= t <= self.stop):
             return 0.0
-        return float(self.values(np.array([t]))[0])
+        return float(self._inside(np.array([t], dtype=float))[0])  # what values() does inside
 
 
 @dataclass(frozen=True)
