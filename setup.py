@@ -14,7 +14,7 @@ setup(
             "fmu_controller._sdp_ipm",
             sources=["fmu_controller/sdp_ipm.c"],
             libraries=["m"],
-            extra_compile_args=["-O3", "-std=c99"],
+            extra_compile_args=["-O3", "-std=c99", "-g0"],  # -g0: debug information was 2/3 of the file
             py_limited_api=True,
             optional=True,
         )

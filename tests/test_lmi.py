@@ -232,8 +232,10 @@ def test_direct_and_cvxpy_forms_give_the_same_closed_loop() -> None:
     sensitive to the least r (r_c(1 + ε) is r*(1 + 1e-4)). The reference is the full
     statement of (31) in cvxpy, solved 10× tighter (1e-10) than the controller: at 1e-9 it
     stops up to 2.5e-6 above the least r that the direct form finds, every LMI holding.
-    Measured on the paper's run against it: |Δx| ≤ 3.2e-6 m, |Δy| ≤ 4.7e-6 m,
-    |Δφ| ≤ 6.8e-6 rad, |Δτ| ≤ 2.6e-4 N·m over 50 s (all in the first 25 s); asserted with
+    Measured on the paper's run against it, with the controller's interior-point method
+    solving every instance: |Δx| ≤ 2.1e-6 m, |Δy| ≤ 3.4e-6 m, |Δφ| ≤ 4.4e-6 rad,
+    |Δτ| ≤ 2.8e-4 N·m over 50 s (all in the first 25 s; Clarabel alone: 3.2e-6 m, 4.7e-6 m,
+    6.8e-6 rad, 2.6e-4 N·m); asserted with
     2× headroom or more, over the first 25 s (transient, disturbance and recovery), with
     the same status bits at every sampling instant."""
     from cosim.engine import build_objects, run_python
