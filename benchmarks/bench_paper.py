@@ -60,7 +60,7 @@ def main() -> None:
                 instant_times.append(sum(s.solve_time for s in rec.solutions))
                 solve_times += [s.solve_time for s in rec.solutions]
                 iterations += [s.iterations for s in rec.solutions]
-                by_ipm += sum("sdp_ipm" in s.message for s in rec.solutions)
+                by_ipm += sum(s.solver == "sdp_ipm" for s in rec.solutions)
     wall = statistics.median(walls)
     print(f"scenario {scenario.name}: {scenario.stop_time:g} s simulated, {args.repeat} runs")
     print(f"machine  {platform.processor() or platform.machine()}, Python {platform.python_version()}")

@@ -20,6 +20,7 @@ and a loop in it (an algebraic loop) is refused. No connection adds a delay.
 
 from __future__ import annotations
 
+import math
 import operator
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -148,6 +149,12 @@ class _Plan:
     held: list[tuple[tuple[str, str], str, str, Manipulator | None]]
     levels: list[list[_Read]]
     final: list[_Read]
+
+
+def _same(last: float | None, value: float) -> bool:
+    """Whether ``value`` is bitwise the value ``last`` set (None: nothing set yet): equal and of
+    the same sign, so that 0.0 → −0.0 is set; NaN is never the same."""
+    return last is not None and last == value and math.copysign(1.0, last) == math.copysign(1.0, value)
 
 
 class Execution:
@@ -290,6 +297,8 @@ class Execution:
         """Instantiate every slave, set its parameters and initialise it at t = 0."""
         for written in self._written.values():
             written.clear()  # new instances: nothing set on them yet
+        self._plans.clear()  # their readers belong to the instances of the last run
+        self._last_plan = (-1, None)
         for name, m in self.members.items():
             m.slave.instantiate()
             m.slave.setup_experiment(0.0)
@@ -319,7 +328,7 @@ class Execution:
         pending = self._pending[name]
         if pending:
             written = self._written[name]
-            changed = {k: v for k, v in pending.items() if written.get(k) != v}  # NaN: always set
+            changed = {k: v for k, v in pending.items() if not _same(written.get(k), v)}
             pending.clear()
             if changed:
                 member = self.members[name]

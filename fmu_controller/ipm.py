@@ -60,10 +60,14 @@ class IPMSettings:
 
 
 def library_path() -> Path | None:
-    """The compiled sdp_ipm.c next to this module, or None."""
+    """The compiled sdp_ipm.c next to this module (by the interpreter's order of extension
+    suffixes, as an import would choose), or None."""
     here = Path(__file__).resolve().parent
-    found = sorted(p for suffix in EXTENSION_SUFFIXES for p in here.glob(f"_sdp_ipm*{suffix}"))
-    return found[0] if found else None
+    for suffix in EXTENSION_SUFFIXES:
+        path = here / f"_sdp_ipm{suffix}"
+        if path.is_file():
+            return path
+    return None
 
 
 def load(path: Path | None = None) -> ctypes.CDLL | None:

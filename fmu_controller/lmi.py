@@ -435,7 +435,7 @@ class _ConicForm:
             if code == ipm.SOLVED and np.all(np.isfinite(z)):
                 return _Outcome("Solved", z, spent, "Solved (interior point of fmu_controller/sdp_ipm.c)",
                                 "sdp_ipm")
-            reason = reason or ipm.REASONS.get(code, f"not finite (code {code})")
+            reason = reason or ("a point that is not finite" if code == ipm.SOLVED else ipm.REASONS.get(code))
         try:
             if self._solver is None:
                 A = _CscMatrix((self.m, self.n_vars), values, self.indices, self.indptr)

@@ -4,6 +4,9 @@ built with the package, right on problems with known optima, the same optimum as
 
 from __future__ import annotations
 
+import zipfile
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -12,6 +15,7 @@ from fmu_controller.linearisation import ErrorModel, state_matrix
 from fmu_controller.lmi import HinfLMI, LMIData
 from fmu_controller.reference import EightReference
 from plant_models import RobotParameters
+from tests.fmu_support import built_fmus  # noqa: F401 - the session fixture
 
 P = RobotParameters()
 XE0 = np.array([0.0, -1.0, np.pi / 10, 0.6, 0.4])
@@ -189,3 +193,40 @@ def test_unsorted_rows_and_bad_settings_are_refused(lib) -> None:
     colptr, rows, values = csc(G)
     bad = ipm.ConicIPM(lib, [1, 1], colptr, rows, np.array([1.0]), ipm.IPMSettings(step_fraction=1.5))
     assert bad.solve(values, np.ones(2))[0] == ipm.BAD_INPUT
+
+
+def test_a_point_that_is_not_finite_goes_to_clarabel(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A "solved" point with a NaN in it is never used: the same call goes on to Clarabel."""
+    real = ipm.ConicIPM.solve
+
+    def nan_point(self, values, h):
+        code, z, iterations = real(self, values, h)
+        z = z.copy()
+        z[3] = np.nan
+        return code, z, iterations
+
+    monkeypatch.setattr(ipm.ConicIPM, "solve", nan_point)
+    lmi = HinfLMI(ErrorModel.from_parameters(P, (2, 2, 0.7, 0.5, 0.5)), 1.0, 2.0, 1.0, 1e-6, 1e-7)
+    xi_d, u_d = EightReference(P).at(3.0)
+    data = LMIData(state_matrix(xi_d), XE0 * 0.1, 4.0 - np.abs(u_d), None, 1.0)
+    sol = lmi.solve(data)
+    assert sol.status == "optimal" and sol.solver == "clarabel" and np.all(np.isfinite(sol.Q))
+    assert "not finite" in sol.message
+
+
+def test_without_the_method_each_instance_is_one_clarabel_solve() -> None:
+    """native=False: solve_valid makes exactly one solve, by Clarabel, as the controller did before."""
+    em = ErrorModel.from_parameters(P, (2, 2, 0.7, 0.5, 0.5))
+    lmi = HinfLMI(em, 1.0, 2.0, 1.0, 1e-6, 1e-7, native=False)
+    for data in _instances()[:7]:
+        valid, tried = lmi.solve_valid(data)
+        assert len(tried) == 1 and tried[0].solver == "clarabel"
+        assert (valid is not None) == (tried[0].ok and lmi.check_solution(data, tried[0]) == [])
+
+
+def test_every_fmu_of_a_build_carries_the_library(built_fmus: dict[str, Path]) -> None:  # noqa: F811
+    """FMUs of one build share their vendored package in a process, from the folder of whichever
+    was loaded first: a robot FMU loaded before the controller's must carry the library too."""
+    for name, path in built_fmus.items():
+        with zipfile.ZipFile(path) as fmu:
+            assert any(n.endswith("fmu_controller/_sdp_ipm.abi3.so") for n in fmu.namelist()), name

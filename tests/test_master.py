@@ -10,6 +10,7 @@ and that the reference columns it evaluates in blocks are the values
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import subprocess
 import sys
@@ -237,3 +238,23 @@ def test_a_recorded_output_is_read_after_the_inputs_it_depends_on() -> None:
     rows: list = []
     execution.run(0.03, [rows.append])
     assert [row[1:] for row in rows] == [[100.1, 100.0]] * 4
+
+
+def test_an_input_is_set_only_when_its_value_changes_and_a_sign_of_zero_is_a_change() -> None:
+    """The master sets an input again only when its value changed, bitwise: 0.0 → −0.0 is set
+    (the FMU would otherwise keep +0.0), NaN is always set, and a new run sets everything again."""
+    from cosim.master import Connection, Execution, Member
+
+    values = iter([1.0, 1.0, 0.0, -0.0, -0.0, math.nan, math.nan, 2.0, 2.0])
+    source = FakeSlave("S", [], {"y": (lambda u: next(values), ())})
+    sink = FakeSlave("C", ["u"], {})
+    sets: list[float] = []
+    writer = sink.writer
+    sink.writer = lambda names: (lambda vals: (sets.extend(vals), writer(names)(vals)))
+    execution = Execution(0.01, {"S": Member(source, 1), "C": Member(sink, 1)},
+                          [Connection("S", "y", "C", "u")], {}, [])
+    execution.run(0.08)
+    assert [repr(v) for v in sets] == ["1.0", "0.0", "-0.0", "nan", "nan", "2.0"]
+    values = iter([2.0, 2.0])
+    execution.run(0.01)
+    assert [repr(v) for v in sets[6:]] == ["2.0"]  # new instances: set again

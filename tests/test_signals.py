@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cosim.manipulators import InputManipulator
 from cosim.signals import (
     SIGNAL_KINDS,
     GaussianNoise,
@@ -216,3 +217,32 @@ def test_make_signal_errors(tmp_path: Path) -> None:
         make_signal("sine", {"amplitude": 1.0, "frequency": 1.0}, tmp_path, 0.01)
     with pytest.raises(ValueError, match="period"):
         make_signal("sine", {"amplitude": 1.0}, tmp_path, 0.01)
+
+
+@pytest.mark.parametrize("connected", [None, 0.0, -0.0, 1.5, -2.25, math.nan])
+def test_an_input_manipulator_gives_the_connected_value_plus_the_signals_bitwise(connected) -> None:
+    """With no events, the manipulator skips its signals outside the span of their windows: the
+    value is still (connected or 0) + fsum of the signals, to the bit, at the window edges and
+    between two windows too."""
+    signals = (WindowedSine(amplitude=2.0, period=3.0, start=1.0, stop=2.0),
+               Step(amplitude=-0.5, start=3.0, stop=4.0))
+    manipulator = InputManipulator(signals)
+    times = [0.0, 0.99, 1.0, 1.5, 2.0, 2.01, 2.5, 3.0, 4.0, 4.0 + 1e-12, 7.0]
+    for t in times:
+        want = (0.0 if connected is None else connected) + math.fsum([s.value(t) for s in signals])
+        got = manipulator(t, connected)
+        assert np.array_equal(np.float64(got), np.float64(want), equal_nan=True), t
+        assert math.copysign(1.0, got) == math.copysign(1.0, want), t  # −0.0 stays −0.0
+
+
+def test_the_scalar_value_of_a_signal_is_that_of_the_vector_evaluation() -> None:
+    """value(t) takes the inside of the window directly; it is the element of values(t) to the bit."""
+    signals = [WindowedSine(amplitude=32.04, period=10.0, start=15.0, stop=20.0),
+               Ramp(slope=0.3, start=1.0, stop=9.0), Pulse(amplitude=1.0, period=0.5, width=0.2, start=0.0),
+               GaussianNoise(std=0.4, sample_time=0.01, seed=3, start=0.0, stop=10.0),
+               TableSignal(times=np.array([0.0, 2.0, 5.0]), samples=np.array([0.0, 1.0, -3.0]),
+                           start=0.5, stop=6.0)]
+    times = np.arange(0.0, 25.0, 0.01)
+    for signal in signals:
+        vector = signal.values(times)
+        assert [signal.value(float(t)) for t in times] == vector.tolist(), type(signal).__name__
