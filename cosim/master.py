@@ -119,7 +119,8 @@ class _Read:
     is set first. ``feeds``: the connections its values go on to, as (position of the output
     in ``outputs``, target, input, manipulator or None), those into slaves that are due only.
     ``keys``: the (instance, output) keys of :attr:`Execution.values` it sets, in order.
-    ``call``: the slave's reader of ``outputs`` (set when the plan is made).
+    ``call``: the slave's reader of ``outputs`` (made at the first read; plans are dropped
+    when the slaves are instantiated again).
     """
 
     name: str
@@ -176,7 +177,8 @@ class Execution:
     before any read), so that a slave that nothing due feeds is read once.
     Writes into inputs wait until the slave's outputs that depend on them are read, or
     until its step, so that a slave gets one fmi2SetReal where the levels would make
-    several; parameters (events on tunable ones) are set at once.
+    several, and an input whose value is bitwise the one last set is not set again;
+    parameters (events on tunable ones) are set at once.
     """
 
     def __init__(

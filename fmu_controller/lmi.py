@@ -414,7 +414,10 @@ class _ConicForm:
 
     def matrix(self, A: np.ndarray) -> _CscMatrix:
         """The constraint matrix of Clarabel's form for the state matrix A_k."""
-        return _CscMatrix((self.m, self.n_vars), self.values(A), self.indices, self.indptr)
+        return self._csc(self.values(A))
+
+    def _csc(self, values: np.ndarray) -> _CscMatrix:
+        return _CscMatrix((self.m, self.n_vars), values, self.indices, self.indptr)
 
     def _new_solver(self, A: _CscMatrix, b: np.ndarray) -> clarabel.DefaultSolver:
         self._solver = clarabel.DefaultSolver(self._P, self.c, A, b, self.cones, self.settings)
@@ -438,8 +441,7 @@ class _ConicForm:
             reason = reason or ("a point that is not finite" if code == ipm.SOLVED else ipm.REASONS.get(code))
         try:
             if self._solver is None:
-                A = _CscMatrix((self.m, self.n_vars), values, self.indices, self.indptr)
-                solver = self._new_solver(A, b)
+                solver = self._new_solver(self._csc(values), b)
             else:
                 solver = self._solver
                 solver.update(A=values, b=b)
