@@ -89,8 +89,39 @@ class RunStatistics:
     solve_times: list[float] = field(default_factory=list)
 
 
+class ReferenceColumns:
+    """The ``reference.*`` columns ξ_d(t_n) at the base steps t_n = n·h, for the master's rows.
+
+    Evaluated vectorised, :data:`CHUNK` base steps at a time (the times n·h as the master
+    computes them), instead of one :meth:`FlatReference.at` per row; element by element the
+    same arithmetic, so the same doubles.
+
+    Args:
+        reference: the scenario's reference.
+        base_step: h [s].
+    """
+
+    CHUNK = 1000
+
+    def __init__(self, reference: FlatReference, base_step: float) -> None:
+        self.reference = reference
+        self.base_step = base_step
+        self._first = 0
+        self._rows: list[list[float]] = []
+
+    def __call__(self, t: float) -> list[float]:
+        """ξ_d at t = n·h [m, m, rad, m/s, rad/s] as 5 floats."""
+        n = round(t / self.base_step)
+        i = n - self._first
+        if not 0 <= i < len(self._rows):
+            self._first, i = n, 0
+            times = np.arange(n, n + self.CHUNK, dtype=float) * self.base_step
+            self._rows = self.reference.sample(times).xi_d.tolist()
+        return self._rows[i]
+
+
 def record(
-    t: float, robot: Robot, xi_meas: np.ndarray, out: ControllerOutput, xi_d: np.ndarray
+    t: float, robot: Robot, xi_meas: np.ndarray, out: ControllerOutput, xi_d: Sequence[float]
 ) -> list[float]:
     """One row in the order of ``cosim.results.COLUMNS``; ``xi_d`` is the reference at t, (5,)."""
     return [
@@ -154,6 +185,7 @@ def run_python(
     tuned = {name: m for (inst, name), m in manipulators.items() if inst == "plant" and name in TUNABLE}
     loop = objects if objects is not None else build_objects(scenario)
     reference, controller, robot = loop.reference, loop.controller, loop.robot
+    reference_columns = ReferenceColumns(reference, h)  # the same doubles as the FMU engine's
     stats = RunStatistics()
     out: ControllerOutput | None = None
     xi_meas = robot.xi.copy()
@@ -177,7 +209,7 @@ def run_python(
         u = [*out.tau, None, None]  # tau1, tau2 from the controller; w1, w2 unconnected
         u = [(0.0 if x is None else x) if m is None else m(t, x) for x, m in zip(u, actuation, strict=True)]
         robot.set_inputs(np.array(u[:2]), np.array(u[2:]))
-        row = record(t, robot, xi_meas, out, reference.at(t)[0])
+        row = record(t, robot, xi_meas, out, reference_columns(t))
         for observer in observers:
             observer(row)
         if n < n_steps:

@@ -17,15 +17,12 @@ import time
 from collections.abc import Callable, Collection, Sequence
 from pathlib import Path
 
-import numpy as np
-
-from cosim.engine import RunStatistics, initial_state, make_reference
+from cosim.engine import ReferenceColumns, RunStatistics, initial_state, make_reference
 from cosim.fmi import Slave
 from cosim.master import Connection, Execution, Member
 from cosim.results import COLUMNS
 from cosim.scenario import Scenario
 from fmu_controller.config import DFLConfig, MHHinfConfig
-from fmu_controller.reference import FlatReference
 from fmu_controller.references import to_json
 from plant_models.robot import STATE_NAMES
 
@@ -149,37 +146,6 @@ def build_execution(
     execution = Execution(scenario.step, members, connections, manipulators, recorded, probes)  # type: ignore[arg-type]
 
     return execution, ReferenceColumns(reference, scenario.step)
-
-
-class ReferenceColumns:
-    """The ``reference.*`` columns ξ_d(t_n) at the base steps t_n = n·h, for the master's rows.
-
-    Evaluated vectorised, :data:`CHUNK` base steps at a time (the times n·h as the master
-    computes them), instead of one :meth:`FlatReference.at` per row; element by element the
-    same arithmetic, so the same doubles.
-
-    Args:
-        reference: the scenario's reference.
-        base_step: h [s].
-    """
-
-    CHUNK = 1000
-
-    def __init__(self, reference: FlatReference, base_step: float) -> None:
-        self.reference = reference
-        self.base_step = base_step
-        self._first = 0
-        self._rows: list[list[float]] = []
-
-    def __call__(self, t: float) -> list[float]:
-        """ξ_d at t = n·h [m, m, rad, m/s, rad/s] as 5 floats."""
-        n = round(t / self.base_step)
-        i = n - self._first
-        if not 0 <= i < len(self._rows):
-            self._first, i = n, 0
-            times = np.arange(n, n + self.CHUNK, dtype=float) * self.base_step
-            self._rows = self.reference.sample(times).xi_d.tolist()
-        return self._rows[i]
 
 
 def run_fmu(

@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.engine import make_reference
+from cosim.engine import ReferenceColumns, make_reference
 from cosim.scenario import load_scenario
-from cosim.system import ReferenceColumns, build_execution
+from cosim.system import build_execution
 from tests.conftest import ROOT, SCENARIOS
 from tests.fmu_support import built_fmus  # noqa: F401 - the session fixture
 
