@@ -120,68 +120,47 @@ static void congruence(int n, const double *A, int ta, const double *X, double *
         for (int j = 0; j < i; j++) C[i * n + j] = C[j * n + i] = 0.5 * (C[i * n + j] + C[j * n + i]);
 }
 
-static int cholesky(int n, const double *A, double *L) { /* A = L Lᵀ, L lower; 0 if A ≻ 0 */
-    memset(L, 0, sizeof(double) * n * n);
-    for (int j = 0; j < n; j++) {
-        double d = A[j * n + j];
-        for (int k = 0; k < j; k++) d -= L[j * n + k] * L[j * n + k];
-        if (!(d > 0.0)) return 1;
-        d = sqrt(d);
-        L[j * n + j] = d;
-        for (int i = j + 1; i < n; i++) {
-            double s = A[i * n + j];
-            for (int k = 0; k < j; k++) s -= L[i * n + k] * L[j * n + k];
-            L[i * n + j] = s / d;
-        }
+/* A = L Lᵀ, L lower, for A (n×n) in T; 0 if A ≻ 0. Made for double (the blocks, GᵀG) and
+ * long double (ĜᵀĜ). */
+#define DEFINE_CHOLESKY(NAME, T, SQRT)                                   \
+    static int NAME(int n, const T *A, T *L) {                           \
+        for (int i = 0; i < n * n; i++) L[i] = 0;                        \
+        for (int j = 0; j < n; j++) {                                    \
+            T d = A[j * n + j];                                          \
+            for (int k = 0; k < j; k++) d -= L[j * n + k] * L[j * n + k]; \
+            if (!(d > 0)) return 1;                                      \
+            d = SQRT(d);                                                 \
+            L[j * n + j] = d;                                            \
+            for (int i = j + 1; i < n; i++) {                            \
+                T s = A[i * n + j];                                      \
+                for (int k = 0; k < j; k++) s -= L[i * n + k] * L[j * n + k]; \
+                L[i * n + j] = s / d;                                    \
+            }                                                            \
+        }                                                                \
+        return 0;                                                        \
     }
-    return 0;
-}
 
-static int cholesky_ext(int n, const ext *A, ext *L) { /* the same in long double */
-    for (int i = 0; i < n * n; i++) L[i] = 0.0L;
-    for (int j = 0; j < n; j++) {
-        ext d = A[j * n + j];
-        for (int k = 0; k < j; k++) d -= L[j * n + k] * L[j * n + k];
-        if (!(d > 0.0L)) return 1;
-        d = sqrtl(d);
-        L[j * n + j] = d;
-        for (int i = j + 1; i < n; i++) {
-            ext s = A[i * n + j];
-            for (int k = 0; k < j; k++) s -= L[i * n + k] * L[j * n + k];
-            L[i * n + j] = s / d;
-        }
+/* y ← L⁻ᵀ L⁻¹ y for a Cholesky factor L in T, the substitutions carried out in T */
+#define DEFINE_CHOL_SOLVE(NAME, T)                                       \
+    static void NAME(int n, const T *L, double *y) {                     \
+        T w[MAX_VARS];                                                   \
+        for (int i = 0; i < n; i++) {                                    \
+            T s = y[i];                                                  \
+            for (int k = 0; k < i; k++) s -= L[i * n + k] * w[k];        \
+            w[i] = s / L[i * n + i];                                     \
+        }                                                                \
+        for (int i = n - 1; i >= 0; i--) {                               \
+            T s = w[i];                                                  \
+            for (int k = i + 1; k < n; k++) s -= L[k * n + i] * w[k];    \
+            w[i] = s / L[i * n + i];                                     \
+        }                                                                \
+        for (int i = 0; i < n; i++) y[i] = (double)w[i];                 \
     }
-    return 0;
-}
 
-/* y ← L⁻ᵀ L⁻¹ y for a Cholesky factor L, in long double */
-static void chol_solve_ext(int n, const ext *L, double *y) {
-    ext w[MAX_VARS];
-    for (int i = 0; i < n; i++) {
-        ext s = y[i];
-        for (int k = 0; k < i; k++) s -= L[i * n + k] * w[k];
-        w[i] = s / L[i * n + i];
-    }
-    for (int i = n - 1; i >= 0; i--) {
-        ext s = w[i];
-        for (int k = i + 1; k < n; k++) s -= L[k * n + i] * w[k];
-        w[i] = s / L[i * n + i];
-    }
-    for (int i = 0; i < n; i++) y[i] = (double)w[i];
-}
-
-static void chol_solve(int n, const double *L, double *y) { /* y ← L⁻ᵀ L⁻¹ y */
-    for (int i = 0; i < n; i++) {
-        double s = y[i];
-        for (int k = 0; k < i; k++) s -= L[i * n + k] * y[k];
-        y[i] = s / L[i * n + i];
-    }
-    for (int i = n - 1; i >= 0; i--) {
-        double s = y[i];
-        for (int k = i + 1; k < n; k++) s -= L[k * n + i] * y[k];
-        y[i] = s / L[i * n + i];
-    }
-}
+DEFINE_CHOLESKY(cholesky, double, sqrt)
+DEFINE_CHOLESKY(cholesky_ext, ext, sqrtl)
+DEFINE_CHOL_SOLVE(chol_solve, double)
+DEFINE_CHOL_SOLVE(chol_solve_ext, ext)
 
 /* One-sided Jacobi SVD (Hestenes): M = U diag(s) Vᵀ, M n×n, overwritten by U. The squared
  * column norms are kept and updated by each rotation. */
