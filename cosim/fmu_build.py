@@ -142,7 +142,8 @@ def content_hash() -> str:
     import pythonfmu
 
     digest = hashlib.sha256()
-    for path in [*source_files(), NATIVE_SOURCE, *native_files(), Path(__file__).resolve()]:
+    native_source = [NATIVE_SOURCE] if NATIVE_SOURCE.exists() else []
+    for path in [*source_files(), *native_source, *native_files(), Path(__file__).resolve()]:
         digest.update(path.relative_to(ROOT).as_posix().encode())
         digest.update(path.read_bytes())
     digest.update(pythonfmu.__version__.encode())
@@ -287,7 +288,8 @@ def build(names: list[str], out_dir: Path, clean: bool = False, log=print) -> li
     if not native:
         log("build_fmu: the controller's interior-point method is not compiled (install the project "
             "with pip to build fmu_controller/_sdp_ipm); the controller FMUs will solve with Clarabel alone")
-    elif any(p.stat().st_mtime < NATIVE_SOURCE.stat().st_mtime for p in native):
+    elif (ROOT / "setup.py").exists() and any(p.stat().st_mtime < NATIVE_SOURCE.stat().st_mtime for p in native):  # noqa: E501
+        # only in a source checkout: an installed package's copy of the source says nothing
         log(f"build_fmu: {native[0].name} is older than fmu_controller/sdp_ipm.c; run `pip install -e .` "
             "again to rebuild it (the FMUs get the library as it is)")
     paths = []
