@@ -90,7 +90,8 @@ class RunStatistics:
 
 
 class ReferenceColumns:
-    """The ``reference.*`` columns ξ_d(t_n) at the base steps t_n = n·h, for the master's rows.
+    """The ``reference.*`` columns ξ_d(t_n) at the base steps t_n = n·h, for the rows of both
+    engines (the FMU master's and :func:`run_python`).
 
     Evaluated vectorised, :data:`CHUNK` base steps at a time (the times n·h as the master
     computes them), instead of one :meth:`FlatReference.at` per row; element by element the
