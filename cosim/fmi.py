@@ -220,20 +220,26 @@ class Slave:
             (positions, call, fn, vrs, len(positions), (ctype * len(positions))(), pytype)
             for positions, call, fn, vrs, ctype, pytype in self._calls(key, "fmi2GetReal", "fmi2GetInteger")
         ]
-        single = len(calls) == 1 and calls[0][-1] is float
+        if len(calls) == 1 and calls[0][-1] is float:  # Real variables only: one call
+            _, call, fn, vrs, n, buffer, _ = calls[0]
 
-        def read() -> list[float]:
-            component = self._component()
-            values = [0.0] * len(key)
-            for positions, call, fn, vrs, n, buffer, _ in calls:
-                status = fn(component, vrs, n, buffer)
+            def read() -> list[float]:
+                status = fn(self._component(), vrs, n, buffer)
                 if status > 1:
                     raise FMIError(self.name, call, status, self.log)
-                if single:
-                    return buffer[:]
-                for i, v in zip(positions, buffer, strict=True):
-                    values[i] = float(v)
-            return values
+                return buffer[:]
+        else:
+
+            def read() -> list[float]:
+                component = self._component()
+                values = [0.0] * len(key)
+                for positions, call, fn, vrs, n, buffer, _ in calls:
+                    status = fn(component, vrs, n, buffer)
+                    if status > 1:
+                        raise FMIError(self.name, call, status, self.log)
+                    for i, v in zip(positions, buffer, strict=True):
+                        values[i] = float(v)
+                return values
 
         self._readers[key] = read
         return read

@@ -71,7 +71,9 @@ class InputManipulator:
         """The value the input gets at t, given what its connection delivers (None: nothing)."""
         quiet = self._quiet
         if quiet is not None and not (quiet[0] <= t <= quiet[1]):
-            return (0.0 if value is None else value) + 0.0  # + fsum of zeros: the same double
+            # value + fsum of zeros, the same double: −0.0 becomes 0.0; any other value is returned
+            # itself (and nothing, the constant 0.0), which lets the master skip setting it again
+            return value if value else 0.0
         u = (0.0 if value is None else value) + math.fsum([s.value(t) for s in self.signals])
         for i, event in enumerate(self.events):
             if not event.active(t) or self._cancelled(i, t):

@@ -111,14 +111,22 @@ def dependency_levels(
     return levels
 
 
+#: A value delivered to an input at a communication point: (where the value is in what is
+#: delivered: its position among the values read, or its (instance, output) key among
+#: :attr:`Execution.values`; (target, input); manipulator or None; the target's pending
+#: writes; the target's values last set). The two dicts are :class:`Execution`'s, held here
+#: to save two look-ups per value.
+_Feed = tuple[int | tuple[str, str], tuple[str, str], Manipulator | None, dict[str, float], dict[str, float]]
+
+
 @dataclass
 class _Read:
     """One batched read of a slave's outputs in a plan (see :class:`Execution`).
 
     ``flush_if``: its inputs that the outputs read depend on; a pending write of any of them
-    is set first. ``feeds``: the connections its values go on to, as (position of the output
-    in ``outputs``, target, input, manipulator or None), those into slaves that are due only.
-    ``keys``: the (instance, output) keys of :attr:`Execution.values` it sets, in order.
+    is set first. ``feeds``: the connections its values go on to, those into slaves that are
+    due only (see :class:`_Feed`). ``keys``: the (instance, output) keys of
+    :attr:`Execution.values` it sets, in order.
     ``call``: the slave's reader of ``outputs`` (made at the first read; plans are dropped
     when the slaves are instantiated again).
     """
@@ -126,7 +134,7 @@ class _Read:
     name: str
     outputs: list[str]
     flush_if: frozenset[str]
-    feeds: list[tuple[int, str, str, Manipulator | None]]
+    feeds: list[_Feed]
     keys: list[tuple[str, str]] = field(init=False)
     call: Callable[[], list[float]] | None = field(init=False, default=None)
 
@@ -138,16 +146,22 @@ class _Read:
 class _Plan:
     """What one communication point does, for one set of due slaves, made once.
 
+    ``steps``: the due slaves, in order, as (instance, member, its step k_i·h [s]).
+    ``manipulated``: the manipulated inputs that no connection writes, as deliveries of the
+    values ``nothing`` (None: no connected value). ``parameters``: the manipulated
+    parameters, as ((instance, parameter), manipulator, configured value).
     ``held``: the connections from slaves that are not due into due ones, which deliver the
-    value last read (output, target, input, manipulator or None); those values cannot change
-    at this point, so they are written first, with the unconnected manipulated inputs.
+    values last read (from :attr:`Execution.values`); those values cannot change at this
+    point, so they are written first, with the unconnected manipulated inputs.
     ``levels``: the reads of due slaves, level by level. ``final``: the recorded outputs still
     to read at the end.
     """
 
-    due: list[str]
-    unconnected: list[tuple[tuple[str, str], bool]]  # (instance, variable), is a parameter
-    held: list[tuple[tuple[str, str], str, str, Manipulator | None]]
+    steps: list[tuple[str, Member, float]]
+    manipulated: list[_Feed]
+    nothing: list[None]
+    parameters: list[tuple[tuple[str, str], Manipulator, float | None]]
+    held: list[_Feed]
     levels: list[list[_Read]]
     final: list[_Read]
 
@@ -222,7 +236,9 @@ class Execution:
             for name, m in self.members.items()
         }
         self._plans: dict[tuple[bool, ...], _Plan] = {}
-        self._last_plan: tuple[int, _Plan | None] = (-1, None)
+        # which slaves are due repeats with the period lcm(k_i): the plan of each phase n mod it
+        self._period = math.lcm(*(m.every for m in self.members.values()))
+        self._by_phase: dict[int, _Plan] = {}
         self._pending: dict[str, dict[str, float]] = {name: {} for name in self.members}
         # the input values last set on each slave: an input whose value did not change is not
         # set again (an FMI 2.0 input keeps its value until it is set)
@@ -237,23 +253,30 @@ class Execution:
 
     # -- plans -------------------------------------------------------------------------
     def _plan(self, n: int) -> _Plan:
-        if n == self._last_plan[0]:  # exchange and step of one point ask in turn
-            return self._last_plan[1]
-        key = tuple(n % m.every == 0 for m in self.members.values())
-        plan = self._plans.get(key)
+        phase = n % self._period
+        plan = self._by_phase.get(phase)
         if plan is None:
-            due = {name for name, is_due in zip(self.members, key, strict=True) if is_due}
-            plan = self._plans[key] = self._make_plan(due)
-        self._last_plan = (n, plan)
+            key = tuple(n % m.every == 0 for m in self.members.values())
+            plan = self._plans.get(key)
+            if plan is None:
+                due = {name for name, is_due in zip(self.members, key, strict=True) if is_due}
+                plan = self._plans[key] = self._make_plan(due)
+            self._by_phase[phase] = plan
         return plan
+
+    def _feed(self, i: int | tuple[str, str], target: str, input_: str) -> _Feed:
+        """The delivery of the value at ``i`` (see :data:`_Feed`) to ``target.input_``."""
+        key = (target, input_)
+        return i, key, self.manipulators.get(key), self._pending[target], self._written[target]
 
     def _make_plan(self, due: set[str]) -> _Plan:
         variables = {name: m.slave.variables for name, m in self.members.items()}
-        unconnected = [
-            (k, variables[k[0]][k[1]].causality != "input") for k in self._unconnected if k[0] in due
-        ]
+        unconnected = [k for k in self._unconnected if k[0] in due]
+        inputs = [k for k in unconnected if variables[k[0]][k[1]].causality == "input"]
+        manipulated = [self._feed(i, *k) for i, k in enumerate(inputs)]
+        parameters = [(k, self.manipulators[k], self._base[k]) for k in unconnected if k not in inputs]
         held = [
-            ((c.source, c.output), c.target, c.input, self.manipulators.get((c.target, c.input)))
+            self._feed((c.source, c.output), c.target, c.input)
             for level in self.levels
             for c in level
             if c.source not in due and c.target in due
@@ -279,9 +302,7 @@ class Execution:
                     if v not in outputs and (source, v) not in read and deps[v].isdisjoint(later)
                 ]
                 feeds = [
-                    (outputs.index(c.output), c.target, c.input, self.manipulators.get((c.target, c.input)))
-                    for c in conns
-                    if c.target in due
+                    self._feed(outputs.index(c.output), c.target, c.input) for c in conns if c.target in due
                 ]
                 reads.append(_Read(source, outputs, frozenset().union(*(deps[o] for o in outputs)), feeds))
                 read |= {(source, o) for o in outputs if deps[o].isdisjoint(later)}
@@ -292,15 +313,18 @@ class Execution:
             if name in due and outputs:
                 deps = self._depends[name]
                 final.append(_Read(name, outputs, frozenset().union(*(deps[o] for o in outputs)), []))
-        return _Plan([name for name in self.members if name in due], unconnected, held, levels, final)
+        steps = [(name, m, m.every * self.base_step) for name, m in self.members.items() if name in due]
+        nothing = [None] * len(manipulated)
+        return _Plan(steps, manipulated, nothing, parameters, held, levels, final)
 
     # -- life cycle ------------------------------------------------------------------
     def initialize(self) -> None:
         """Instantiate every slave, set its parameters and initialise it at t = 0."""
-        for written in self._written.values():
-            written.clear()  # new instances: nothing set on them yet
+        for name in self.members:
+            self._written[name].clear()  # new instances: nothing set on them yet
+            self._pending[name].clear()  # (what the last point of a run wrote, not stepped)
         self._plans.clear()  # their readers belong to the instances of the last run
-        self._last_plan = (-1, None)
+        self._by_phase.clear()
         for name, m in self.members.items():
             m.slave.instantiate()
             m.slave.setup_experiment(0.0)
@@ -331,13 +355,13 @@ class Execution:
         if pending:
             written = self._written[name]
             changed = {k: v for k, v in pending.items() if not _same(written.get(k), v)}
-            pending.clear()
             if changed:
                 member = self.members[name]
                 start = time.perf_counter()
                 member.slave.writer(tuple(changed))(list(changed.values()))
                 member.time_in_calls += time.perf_counter() - start
-                written.update(changed)
+            written.update(pending)  # the values set, or bitwise the same: kept for _deliver's test
+            pending.clear()
 
     def _read(self, read: _Read) -> list[float]:
         if read.flush_if and not read.flush_if.isdisjoint(self._pending[read.name]):
@@ -351,6 +375,40 @@ class Execution:
         member.time_in_calls += time.perf_counter() - start
         return got
 
+    def _deliver(
+        self, t: float, got: Sequence[float | None] | Mapping[tuple[str, str], float], feeds: Sequence[_Feed]
+    ) -> None:
+        """Write the values ``got`` through their manipulators to the inputs of ``feeds``.
+
+        A value that is the very object last set on its input (a value held, or a
+        manipulator's constant) is not made pending; any other goes through :meth:`_flush`'s
+        bitwise test. NaN is not equal to itself, so it is always set, as there.
+        """
+        values = self.values
+        for i, key, manipulate, pending, written in feeds:
+            value = got[i]
+            if manipulate is not None:
+                value = manipulate(t, value)
+            if value is not written.get(key[1]) or value != value:
+                pending[key[1]] = value
+            values[key] = value
+
+    def _set_parameters(
+        self, t: float, parameters: Sequence[tuple[tuple[str, str], Manipulator, float | None]]
+    ) -> None:
+        """The manipulated parameters at t, each set at once where its value changes."""
+        changed: dict[str, dict[str, float]] = {}
+        for key, manipulate, base in parameters:
+            value = manipulate(t, base)
+            if self.values.get(key) != value:
+                changed.setdefault(key[0], {})[key[1]] = value
+            self.values[key] = value
+        for target, written in changed.items():
+            member = self.members[target]
+            start = time.perf_counter()
+            member.slave.set(list(written), list(written.values()))
+            member.time_in_calls += time.perf_counter() - start
+
     def exchange(self, n: int) -> float:
         """Connections and manipulators at the base step n; returns t_n.
 
@@ -358,48 +416,31 @@ class Execution:
         """
         t = n * self.base_step
         plan = self._plan(n)
-        pending, values = self._pending, self.values
-        parameters: dict[str, dict[str, float]] | None = None
-        for key, is_parameter in plan.unconnected:
-            value = self.manipulators[key](t, self._base[key])
-            if not is_parameter:
-                pending[key[0]][key[1]] = value
-            elif values.get(key) != value:  # a parameter: set when it changes
-                parameters = parameters or {}
-                parameters.setdefault(key[0], {})[key[1]] = value
-            values[key] = value
-        for target, written in (parameters or {}).items():
-            member = self.members[target]
-            start = time.perf_counter()
-            member.slave.set(list(written), list(written.values()))
-            member.time_in_calls += time.perf_counter() - start
-        for source_output, target, input_, manipulate in plan.held:
-            value = values[source_output]
-            if manipulate is not None:
-                value = manipulate(t, value)
-            pending[target][input_] = value
-            values[(target, input_)] = value
+        values = self.values
+        if plan.parameters:
+            self._set_parameters(t, plan.parameters)
+        if plan.manipulated:
+            self._deliver(t, plan.nothing, plan.manipulated)
+        if plan.held:
+            self._deliver(t, values, plan.held)
         for level in plan.levels:
             for read in level:
                 got = self._read(read)
                 values.update(zip(read.keys, got, strict=True))
-                for i, target, input_, manipulate in read.feeds:
-                    value = got[i]
-                    if manipulate is not None:
-                        value = manipulate(t, value)
-                    pending[target][input_] = value
-                    values[(target, input_)] = value
+                if read.feeds:
+                    self._deliver(t, got, read.feeds)
         for read in plan.final:
             values.update(zip(read.keys, self._read(read), strict=True))
         return t
 
     def step(self, n: int, t: float) -> None:
         """Set what is pending, then fmi2DoStep for every slave whose communication point t_n is."""
-        for name in self._plan(n).due:
-            self._flush(name)
-            m = self.members[name]
+        pending = self._pending
+        for name, m, h in self._plan(n).steps:
+            if pending[name]:
+                self._flush(name)
             start = time.perf_counter()
-            status = m.slave.do_step(t, m.every * self.base_step)
+            status = m.slave.do_step(t, h)
             m.time_in_calls += time.perf_counter() - start
             if status >= 2:
                 log = [e.message for e in m.slave.log if e.status >= 2]

@@ -13,6 +13,7 @@ computed from the scenario's ``[reference]`` as the Python engine does.
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections.abc import Callable, Collection, Sequence
 from pathlib import Path
@@ -164,9 +165,11 @@ def run_fmu(
     every = execution.members["controller"].every
     i_solve = 1 + execution.recorded.index(("controller", "solve_time"))
 
+    rows = itertools.count()  # one row per base step
+
     def count(row: Sequence[float]) -> None:
         """At the controller's points: its solves, iterations and solve time, as the Python engine counts."""
-        if round(row[0] / scenario.step) % every == 0:
+        if next(rows) % every == 0:
             solves = int(execution.values[("controller", "solves")])
             if solves:
                 stats.lmi_solves += solves

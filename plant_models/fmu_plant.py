@@ -48,23 +48,18 @@ class WMRPlant(GuardedSlave):
         self.add_input("w1", 0.0, "N", "disturbance force along the heading")
         self.add_input("w2", 0.0, "N.m", "disturbance torque about the vertical axis")
         for i, (name, unit, text) in enumerate(zip(STATE_NAMES, STATE_UNITS, STATE_TEXT, strict=True)):
-            self.add_output(name, lambda i=i: float(self.robot.xi[i]), unit, text, depends_on=())
-        self.add_output(
-            "tau1_applied",
-            lambda: self.robot.applied_torque(0),
-            "N.m",
-            "torque of wheel 1 after saturation",
-            depends_on=("tau1",),
-        )
-        self.add_output(
-            "tau2_applied",
-            lambda: self.robot.applied_torque(1),
-            "N.m",
-            "torque of wheel 2 after saturation",
-            depends_on=("tau2",),
-        )
+            self.add_output(name, lambda i=i: (self._outputs or self.outputs())[i], unit, text, depends_on=())
+        for j in (1, 2):
+            self.add_output(
+                f"tau{j}_applied",
+                lambda j=j: (self._outputs or self.outputs())[4 + j],
+                "N.m",
+                f"torque of wheel {j} after saturation",
+                depends_on=(f"tau{j}",),
+            )
         self._robot: Robot | None = None
         self._inputs: tuple[float, ...] | None = None  # the inputs last given to the robot
+        self._outputs: list[float] | None = None  # see outputs(); None: to be computed
 
     def parameters_now(self) -> RobotParameters:
         v = self.values
@@ -78,15 +73,24 @@ class WMRPlant(GuardedSlave):
             self._robot = Robot(self.parameters_now(), xi0, self.values["integration_step"])
         return self._robot
 
+    def outputs(self) -> list[float]:
+        """The outputs x, y, phi, v, omega, tau1_applied, tau2_applied, computed once after each
+        change of the robot's state, inputs or parameters (they are read at every base step)."""
+        robot = self.robot
+        self._outputs = [*robot.xi.tolist(), robot.applied_torque(0), robot.applied_torque(1)]
+        return self._outputs
+
     def invalidate(self) -> None:
         self._robot = None
         self._inputs = None
+        self._outputs = None
 
     def prepare(self) -> None:
         self.robot  # noqa: B018  (built with the final parameters)
 
     def retune(self, name: str) -> None:
         self.robot.params = self.parameters_now()  # m, I or tau_max, from the next step on
+        self._outputs = None  # tau_max: the applied torques now
 
     def refresh(self) -> None:
         v = self.values
@@ -94,9 +98,11 @@ class WMRPlant(GuardedSlave):
         if inputs != self._inputs:  # called at every fmi2GetReal: only new inputs are passed on
             self.robot.set_inputs(inputs[:2], inputs[2:])
             self._inputs = inputs
+            self._outputs = None
 
     def advance(self, t: float, h: float) -> str | None:
         self.robot.do_step(h)
+        self._outputs = None
         return None
 
     def snapshot(self) -> Any:
@@ -105,3 +111,4 @@ class WMRPlant(GuardedSlave):
     def restore(self, state: Any) -> None:
         self.robot.xi = np.array(state["xi"], dtype=float)
         self.robot.time = float(state["time"])
+        self._outputs = None
