@@ -152,7 +152,9 @@ class _Plan:
     parameters, as ((instance, parameter), manipulator, configured value).
     ``held``: the connections from slaves that are not due into due ones, which deliver the
     values last read (from :attr:`Execution.values`); those values cannot change at this
-    point, so they are written first, with the unconnected manipulated inputs.
+    point, so they are written first, with the unconnected manipulated inputs. Left out: those
+    without a manipulator whose target is due at every point of their source (the value was
+    delivered there).
     ``levels``: the reads of due slaves, level by level. ``final``: the recorded outputs still
     to read at the end.
     """
@@ -275,11 +277,15 @@ class Execution:
         inputs = [k for k in unconnected if variables[k[0]][k[1]].causality == "input"]
         manipulated = [self._feed(i, *k) for i, k in enumerate(inputs)]
         parameters = [(k, self.manipulators[k], self._base[k]) for k in unconnected if k not in inputs]
+        # A held value without a manipulator was delivered at the source's last point already
+        # when the target is due at every point of the source: nothing to write again.
         held = [
             self._feed((c.source, c.output), c.target, c.input)
             for level in self.levels
             for c in level
             if c.source not in due and c.target in due
+            and ((c.target, c.input) in self.manipulators
+                 or self.members[c.source].every % self.members[c.target].every != 0)
         ]
         # what the reads of due slaves write, level by level (manipulators act at the target's
         # communication points only, so connections into slaves that are not due are not written)

@@ -20,6 +20,7 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from cosim.engine import ReferenceColumns, make_reference
 from cosim.scenario import load_scenario
@@ -258,3 +259,30 @@ def test_an_input_is_set_only_when_its_value_changes_and_a_sign_of_zero_is_a_cha
     values = iter([2.0, 2.0])
     execution.run(0.01)
     assert [repr(v) for v in sets[6:]] == ["2.0"]  # new instances: set again
+
+
+@pytest.mark.parametrize("source_every, target_every", [(2, 3), (4, 2), (2, 1)])
+def test_a_held_value_reaches_a_slave_whose_points_are_not_its_sources(source_every, target_every) -> None:
+    """S (every ``source_every`` base steps) counts its steps in y, which feeds C.u (every
+    ``target_every``). At a point of C where S is not due, C gets the y last read; a target due at
+    every point of its source got it there already (left out of the plan), one that is not must
+    get it at its own next point. C's input, as set on the slave and as recorded, is the y of
+    S's last point at or before C's."""
+    from cosim.master import Connection, Execution, Member
+
+    steps = {"S": 0}
+    source = FakeSlave("S", [], {"y": (lambda u: float(steps["S"]), ())})
+    source.do_step = lambda t, h: steps.__setitem__("S", steps["S"] + 1) or 0
+    sink = FakeSlave("C", ["u"], {})
+    seen: list[float] = []
+    sink.do_step = lambda t, h: seen.append(sink.inputs["u"]) or 0
+    members = {"S": Member(source, source_every), "C": Member(sink, target_every)}
+    execution = Execution(0.01, members, [Connection("S", "y", "C", "u")], {}, [("C", "u")])
+    rows: list = []
+    execution.run(0.24, [rows.append])
+    want = []
+    for n in range(25):
+        last_c = n - n % target_every  # C's last point
+        want.append(float((last_c - last_c % source_every) // source_every))  # S's steps by then
+    assert [row[1] for row in rows] == want
+    assert seen == want[:-1:target_every]
