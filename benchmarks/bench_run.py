@@ -13,7 +13,9 @@ scenarios/paper_fig4_dfl_a.toml) it prints medians over ``--repeat`` runs of:
 * the numerics inside the FMUs, timed in the same runs (the FMUs' own classes, as this
   process imported them, are wrapped with timers after an untimed run): building the
   reference, controller and robot at fmi2ExitInitializationMode, the controller's evaluate
-  and the robot's do_step. The FMI and master overhead is each run's wall time minus those;
+  and the robot's do_step. The FMI and master overhead is each run's wall time minus those,
+  and minus what the timers themselves add outside the time they measure (calibrated on an
+  empty method in the same process, times the timed calls of the run: about 5250);
   the Python engine doing the same work is timed too, for comparison;
 * the controller's latency at its sampling instants through its FMU alone: from setting the
   measured state (fmi2SetReal) to the torque read back (fmi2GetReal), p50 and p99, and the same
@@ -133,6 +135,7 @@ class InsideTimer:
 
     def __init__(self) -> None:
         self.totals = {"build": 0.0, "controller": 0.0, "robot": 0.0}
+        self.calls = 0  # timed calls since the last take()
         self.wrapped: set[tuple[str, str]] = set()
 
     def scan(self) -> None:
@@ -148,7 +151,9 @@ class InsideTimer:
                         self.wrapped.add((name, cls_name))
 
     def _wrap(self, cls: type, method: str, kind: str) -> None:
-        inner = cls.__dict__[method]
+        setattr(cls, method, self._timed(cls.__dict__[method], kind))
+
+    def _timed(self, inner, kind: str):
         totals = self.totals
 
         def timed(*args, **kwargs):
@@ -157,15 +162,44 @@ class InsideTimer:
                 return inner(*args, **kwargs)
             finally:
                 totals[kind] += time.perf_counter() - start
+                self.calls += 1
 
-        setattr(cls, method, timed)
+        return timed
 
-    def take(self) -> dict[str, float]:
-        """The totals since the last call, then zero."""
-        out = dict(self.totals)
+    def take(self) -> tuple[dict[str, float], int]:
+        """The totals since the last call and the number of timed calls, then zero."""
+        out, calls = dict(self.totals), self.calls
         for key in self.totals:
             self.totals[key] = 0.0
-        return out
+        self.calls = 0
+        return out, calls
+
+    def cost_per_call(self, calls: int = 20000, repeat: int = 7) -> float:
+        """The time a timer adds to a call that it does not measure itself [s], and that so
+        counts as overhead: over a timed empty method, the wall time not recorded, less the
+        wall time of the same method untimed. Median of ``repeat`` interleaved sets."""
+
+        class Empty:
+            def method(self) -> None:
+                return None
+
+        plain = Empty().method
+        timed = type("Timed", (), {"method": self._timed(Empty.method, "build")})().method
+        saved = self.take()
+        extra = []
+        for _ in range(repeat):
+            start = time.perf_counter()
+            for _ in range(calls):
+                plain()
+            middle = time.perf_counter()
+            for _ in range(calls):
+                timed()
+            end = time.perf_counter()
+            recorded = self.take()[0]["build"]
+            extra.append(((end - middle - recorded) - (middle - start)) / calls)
+        self.totals.update(saved[0])
+        self.calls = saved[1]
+        return max(0.0, statistics.median(extra))
 
 
 def bench(path: Path, fmu_dir: Path, repeat: int, skip_cli: bool, timer: InsideTimer) -> None:
@@ -181,12 +215,14 @@ def bench(path: Path, fmu_dir: Path, repeat: int, skip_cli: bool, timer: InsideT
         print(f"CLI run with figures        {spread(with_figures)}: the figures add {extra:.3f} s")
     run_fmu(scenario, fmu_dir)  # untimed: imports the FMUs' modules into this process
     timer.scan()
-    walls, ctrl, plant, inside, columns = [], [], [], [], None
+    walls, ctrl, plant, inside, timed_calls, columns = [], [], [], [], [], None
     for _ in range(repeat):
         recorder = ColumnRecorder(recorded_columns(scenario))
         timer.take()
         stats = run_fmu(scenario, fmu_dir, observers=(recorder,))
-        inside.append(timer.take())
+        totals, calls = timer.take()
+        inside.append(totals)
+        timed_calls.append(calls)
         walls.append(stats.wall_time)
         ctrl.append(stats.controller_time)
         plant.append(stats.plant_time)
@@ -204,12 +240,16 @@ def bench(path: Path, fmu_dir: Path, repeat: int, skip_cli: bool, timer: InsideT
     print(f"  master (the rest)         {spread(master)}  {share(master, wall)}")
     if any(inside_run.values() for inside_run in inside):
         parts = {k: [d[k] for d in inside] for k in ("build", "controller", "robot")}
-        overheads = [w - sum(d.values()) for w, d in zip(walls, inside, strict=True)]
+        per_call = timer.cost_per_call()
+        timers = [per_call * c for c in timed_calls]
+        overheads = [w - sum(d.values()) - x for w, d, x in zip(walls, inside, timers, strict=True)]
         shares = [100 * o / w for o, w in zip(overheads, walls, strict=True)]
         print(f"numerics inside the FMUs    building {spread(parts['build'])}, controller "
               f"{spread(parts['controller'])}, robot {spread(parts['robot'])}")
         print(f"  FMI and master overhead   {spread(overheads)}, "
               f"{statistics.median(shares):4.1f} % of the run ({min(shares):.1f}–{max(shares):.1f} %)")
+        print(f"    (less the timers' own cost: {statistics.median(timed_calls)} timed calls a run at "
+              f"{per_call * 1e6:.2f} µs, {statistics.median(timers) * 1e3:.1f} ms)")
     num_build, num_ctrl, num_plant = [], [], []
     for _ in range(repeat):
         start = time.perf_counter()
