@@ -85,8 +85,10 @@ import sys as _sys
 
 def _share_package(resources):
     for loaded, module in list(_sys.modules.items()):
+        if loaded.split(".", 1)[0] != "{package}":  # (the name first: the table holds numpy's too)
+            continue
         path = getattr(module, "__path__", None)
-        if loaded.split(".")[0] == "{package}" and isinstance(path, list):
+        if isinstance(path, list):
             own = _os.path.join(resources, *loaded.split("."))
             if own not in path:
                 path.append(own)
