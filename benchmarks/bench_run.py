@@ -16,7 +16,8 @@ scenarios/paper_fig4_dfl_a.toml) it prints medians over ``--repeat`` runs of:
   and the robot's do_step. The FMI and master overhead is each run's wall time minus those,
   and minus what the timers themselves add outside the time they measure (calibrated on an
   empty method in the same process, times the timed calls of the run: about 5250);
-  the Python engine doing the same work is timed too, for comparison;
+  the Python engine doing the same work is timed too, for comparison, and the master alone,
+  with every FMU call a stub;
 * the controller's latency at its sampling instants through its FMU alone: from setting the
   measured state (fmi2SetReal) to the torque read back (fmi2GetReal), p50 and p99, and the same
   with the fmi2DoStep that follows. The inputs are the measurements the co-simulation gave the
@@ -51,7 +52,14 @@ from cosim.fmi import Slave  # noqa: E402
 from cosim.fmu_build import build  # noqa: E402
 from cosim.run import ColumnRecorder  # noqa: E402
 from cosim.scenario import Scenario, load_scenario  # noqa: E402
-from cosim.system import FMU_NAMES, controller_parameters, fmus_needed, recorded_columns, run_fmu  # noqa: E402
+from cosim.system import (  # noqa: E402
+    FMU_NAMES,
+    build_execution,
+    controller_parameters,
+    fmus_needed,
+    recorded_columns,
+    run_fmu,
+)
 from plant_models.robot import STATE_NAMES  # noqa: E402
 
 DEFAULT_SCENARIOS = (ROOT / "scenarios" / "paper_fig4.toml", ROOT / "scenarios" / "paper_fig4_dfl_a.toml")
@@ -202,6 +210,49 @@ class InsideTimer:
         return max(0.0, statistics.median(extra))
 
 
+class _StubSlave:
+    """Stands in for a :class:`~cosim.fmi.Slave` with every FMI call doing nothing: reads give
+    0.5, steps return OK. The rest (names, variables, model description) is the real FMU's."""
+
+    def __init__(self, slave: Slave) -> None:
+        self._slave = slave
+
+    def __getattr__(self, name: str):
+        return getattr(self._slave, name)
+
+    def instantiate(self) -> None: ...
+    def setup_experiment(self, start_time: float) -> None: ...
+    def enter_initialization_mode(self) -> None: ...
+    def exit_initialization_mode(self) -> None: ...
+    def free(self) -> None: ...
+    def set(self, names: Sequence[str], values: Sequence[float]) -> None: ...
+
+    def get(self, names: Sequence[str]) -> list[float]:
+        return [0.5] * len(names)
+
+    def reader(self, names: Sequence[str]):
+        values = [0.5] * len(names)
+        return lambda: list(values)
+
+    def writer(self, names: Sequence[str]):
+        return lambda values: None
+
+    def do_step(self, t: float, h: float) -> int:
+        return 0
+
+
+def master_alone(scenario: Scenario, fmu_dir: Path, repeat: int) -> list[float]:
+    """Wall times [s] of the scenario's execution with every FMU call a stub: the master's own
+    Python (plans, manipulators, rows, the reference columns, observers), without the FMUs."""
+    walls = []
+    for _ in range(repeat):
+        stubs = build_execution(scenario, fmu_dir, lambda fmu, name: _StubSlave(Slave(fmu, name)))
+        execution, reference_columns = stubs
+        recorder = ColumnRecorder(recorded_columns(scenario))
+        walls.append(execution.run(scenario.stop_time, [recorder], reference_columns))
+    return walls
+
+
 def bench(path: Path, fmu_dir: Path, repeat: int, skip_cli: bool, timer: InsideTimer) -> None:
     scenario = load_scenario(path)
     print(f"\n== {scenario.name} ({scenario.controller.kind}): {scenario.stop_time:g} s simulated, "
@@ -250,6 +301,10 @@ def bench(path: Path, fmu_dir: Path, repeat: int, skip_cli: bool, timer: InsideT
               f"{statistics.median(shares):4.1f} % of the run ({min(shares):.1f}–{max(shares):.1f} %)")
         print(f"    (less the timers' own cost: {statistics.median(timed_calls)} timed calls a run at "
               f"{per_call * 1e6:.2f} µs, {statistics.median(timers) * 1e3:.1f} ms)")
+    alone = master_alone(scenario, fmu_dir, repeat)
+    steps = round(scenario.stop_time / scenario.step)
+    print(f"the master alone (every FMU call a stub) {spread(alone)}, "
+          f"{1e6 * statistics.median(alone) / steps:.1f} µs a base step")
     num_build, num_ctrl, num_plant = [], [], []
     for _ in range(repeat):
         start = time.perf_counter()
