@@ -232,7 +232,7 @@ class _StubSlave:
 
     def reader(self, names: Sequence[str]):
         values = [0.5] * len(names)
-        return lambda: list(values)
+        return lambda: [v * 1.0 for v in values]  # new float objects at each read, as an FMU's
 
     def writer(self, names: Sequence[str]):
         return lambda values: None

@@ -85,13 +85,18 @@ def dependency_levels(
     ``depends``: :func:`output_dependencies` of each member (derived here if not given).
 
     Raises:
-        ValueError: an algebraic loop, or a connection naming a variable a slave lacks.
+        ValueError: an algebraic loop, a connection naming a variable a slave lacks, or two
+            connections into one input.
     """
+    fed: dict[tuple[str, str], Connection] = {}
     for c in connections:
         for name, var, causality in ((c.source, c.output, "output"), (c.target, c.input, "input")):
             slave = members[name].slave
             if var not in slave.variables or slave.variables[var].causality != causality:
                 raise ValueError(f"connection {c}: {name} has no {causality} {var!r} ({slave.path.name})")
+        if (c.target, c.input) in fed:
+            raise ValueError(f"connections {fed[c.target, c.input]} and {c} both feed {c.target}.{c.input}")
+        fed[c.target, c.input] = c
     if depends is None:
         depends = {name: output_dependencies(m.slave) for name, m in members.items()}
     remaining = list(connections)
@@ -197,6 +202,9 @@ class Execution:
     parameters (events on tunable ones) are set at once.
     """
 
+    #: The longest period lcm(k_i) [base steps] whose plans are kept by phase.
+    MAX_PHASES = 10_000
+
     def __init__(
         self,
         base_step: float,
@@ -238,8 +246,10 @@ class Execution:
             for name, m in self.members.items()
         }
         self._plans: dict[tuple[bool, ...], _Plan] = {}
-        # which slaves are due repeats with the period lcm(k_i): the plan of each phase n mod it
-        self._period = math.lcm(*(m.every for m in self.members.values()))
+        # which slaves are due repeats with the period lcm(k_i): the plan of each phase n mod it,
+        # kept where that period is short (co-prime steps may make it millions of base steps)
+        period = math.lcm(*(m.every for m in self.members.values()))
+        self._period = period if period <= self.MAX_PHASES else 0
         self._by_phase: dict[int, _Plan] = {}
         self._pending: dict[str, dict[str, float]] = {name: {} for name in self.members}
         # the input values last set on each slave: an input whose value did not change is not
@@ -255,7 +265,7 @@ class Execution:
 
     # -- plans -------------------------------------------------------------------------
     def _plan(self, n: int) -> _Plan:
-        phase = n % self._period
+        phase = n % self._period if self._period else -1
         plan = self._by_phase.get(phase)
         if plan is None:
             key = tuple(n % m.every == 0 for m in self.members.values())
@@ -263,7 +273,8 @@ class Execution:
             if plan is None:
                 due = {name for name, is_due in zip(self.members, key, strict=True) if is_due}
                 plan = self._plans[key] = self._make_plan(due)
-            self._by_phase[phase] = plan
+            if phase >= 0:
+                self._by_phase[phase] = plan
         return plan
 
     def _feed(self, i: int | tuple[str, str], target: str, input_: str) -> _Feed:

@@ -286,3 +286,48 @@ def test_a_held_value_reaches_a_slave_whose_points_are_not_its_sources(source_ev
         want.append(float((last_c - last_c % source_every) // source_every))  # S's steps by then
     assert [row[1] for row in rows] == want
     assert seen == want[:-1:target_every]
+
+
+def test_two_connections_into_one_input_are_refused() -> None:
+    from cosim.master import Connection, Execution, Member
+
+    members = {name: Member(FakeSlave(name, [], {"y": (lambda u: 1.0, ())}), 1) for name in ("A", "B")}
+    members["C"] = Member(FakeSlave("C", ["u"], {}), 1)
+    connections = [Connection("A", "y", "C", "u"), Connection("B", "y", "C", "u")]
+    with pytest.raises(ValueError, match=r"A.y -> C.u and B.y -> C.u both feed C.u"):
+        Execution(0.01, members, connections, {}, [])
+
+
+def test_a_manipulated_held_value_is_written_at_every_point_of_its_target() -> None:
+    """S (every 4) feeds C.u (every 2) through a manipulator that adds t: C is due at every
+    point of S, but the manipulated value changes with t, so it is written at each of C's
+    points, not only at S's."""
+    from cosim.master import Connection, Execution, Member
+
+    source = FakeSlave("S", [], {"y": (lambda u: 1.0, ())})
+    sink = FakeSlave("C", ["u"], {})
+    seen: list[float] = []
+    sink.do_step = lambda t, h: seen.append(sink.inputs["u"]) or 0
+    members = {"S": Member(source, 4), "C": Member(sink, 2)}
+    execution = Execution(0.5, members, [Connection("S", "y", "C", "u")],
+                          {("C", "u"): lambda t, value: value + t}, [])
+    execution.run(4.0)
+    assert seen == [1.0 + n * 0.5 for n in range(0, 8, 2)]
+
+
+def test_plans_are_kept_by_phase_only_for_a_short_period() -> None:
+    """Steps of 101 and 103 base steps repeat only every 10403: the plans are then looked up by
+    which slaves are due (four kinds here), not kept for every phase; each slave still steps at
+    its own points."""
+    from cosim.master import Connection, Execution, Member
+
+    source = FakeSlave("S", [], {"y": (lambda u: 1.0, ())})
+    sink = FakeSlave("C", ["u"], {})
+    points: dict[str, list[int]] = {"S": [], "C": []}
+    for name, slave in (("S", source), ("C", sink)):
+        slave.do_step = lambda t, h, name=name: points[name].append(round(t / 0.01)) or 0
+    members = {"S": Member(source, 101), "C": Member(sink, 103)}
+    execution = Execution(0.01, members, [Connection("S", "y", "C", "u")], {}, [])
+    execution.run(21.0)
+    assert points == {"S": list(range(0, 2100, 101)), "C": list(range(0, 2100, 103))}
+    assert not execution._by_phase and len(execution._plans) == 4  # both, S, C, neither

@@ -90,3 +90,31 @@ def test_bad_parameters_are_refused() -> None:
         Robot(P, [0] * 5, integration_step=-1.0)
     with pytest.raises(ValueError, match="initial state"):
         Robot(P, [0, 0, float("nan"), 0, 0])
+
+
+def test_the_robot_fmus_outputs_follow_every_change_of_state_inputs_and_tunable_limit() -> None:
+    """WMRPlant computes its outputs once per change: a step, new inputs, a retuned tau_max
+    (the applied torque changes with no new input) and a restored FMU state each show at the
+    next read; reads in between give the same values."""
+    from plant_models.fmu_plant import WMRPlant
+
+    plant = WMRPlant(instance_name="plant")
+    vr = {v.name: v.value_reference for v in plant.vars.values()}
+    outputs = [vr[n] for n in ("x", "v", "tau1_applied", "tau2_applied")]
+    plant.setup_experiment(0.0)
+    plant.enter_initialization_mode()
+    plant.exit_initialization_mode()
+    plant.set_real([vr["tau1"], vr["tau2"]], [3.0, 5.0])
+    assert plant.get_real(outputs) == [0.0, 0.0, 3.0, 4.0]  # saturated at tau_max = 4
+    assert plant.do_step(0.0, 0.01)
+    moved = plant.get_real(outputs)
+    assert moved[0] > 0.0 and moved[1] > 0.0 and moved == plant.get_real(outputs)
+    state = plant._get_fmu_state()
+    plant.set_real([vr["tau_max"]], [2.0])  # tunable: the applied torques at once
+    assert plant.get_real(outputs)[2:] == [2.0, 2.0]
+    plant.set_real([vr["tau1"]], [1.0])
+    assert plant.get_real(outputs)[2:] == [1.0, 2.0]
+    assert plant.do_step(0.01, 0.01)
+    assert plant.get_real(outputs)[:2] != moved[:2]
+    plant._set_fmu_state(state)
+    assert plant.get_real(outputs) == moved
