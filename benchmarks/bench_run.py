@@ -244,10 +244,13 @@ class _StubSlave:
 def master_alone(scenario: Scenario, fmu_dir: Path, repeat: int) -> list[float]:
     """Wall times [s] of the scenario's execution with every FMU call a stub: the master's own
     Python (plans, manipulators, rows, the reference columns, observers), without the FMUs."""
+
+    def stub(fmu: Path, name: str) -> _StubSlave:
+        return _StubSlave(Slave(fmu, name))
+
     walls = []
     for _ in range(repeat):
-        stubs = build_execution(scenario, fmu_dir, lambda fmu, name: _StubSlave(Slave(fmu, name)))
-        execution, reference_columns = stubs
+        execution, reference_columns = build_execution(scenario, fmu_dir, stub)  # type: ignore[arg-type]
         recorder = ColumnRecorder(recorded_columns(scenario))
         walls.append(execution.run(scenario.stop_time, [recorder], reference_columns))
     return walls
