@@ -19,13 +19,13 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.fmi import Slave
 from cosim.fmu_build import DEFAULT_OUT, build
+from cosim.master.slave import Slave
 from fmu_controller.config import DFL_GAIN_SETS, MHHinfConfig
 from fmu_controller.dfl import DFLController
 from fmu_controller.mh_hinf import MovingHorizonHinf
-from fmu_controller.reference import EightReference
 from plant_models import Robot, RobotParameters
+from references.flat import EightReference
 
 STATE = ["x", "y", "phi", "v", "omega"]
 P = RobotParameters()

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim.engine import build_objects, run_python
-from cosim.scenario import load_scenario
+from cosim.scenario.format import load_scenario
 from fmu_controller.mh_hinf import MovingHorizonHinf
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -48,10 +48,10 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from cosim.engine import build_objects, run_python  # noqa: E402
-from cosim.fmi import Slave  # noqa: E402
 from cosim.fmu_build import build  # noqa: E402
+from cosim.master.slave import Slave  # noqa: E402
 from cosim.run import ColumnRecorder  # noqa: E402
-from cosim.scenario import Scenario, load_scenario  # noqa: E402
+from cosim.scenario.format import Scenario, load_scenario  # noqa: E402
 from cosim.system import (  # noqa: E402
     FMU_NAMES,
     build_execution,
@@ -134,8 +134,8 @@ class InsideTimer:
     of their vendored classes (``wmr_<hash>.…`` in ``sys.modules``, imported by a first run)."""
 
     METHODS = (
-        ("fmu_controller.fmu_base", "ControllerSlave", "prepare", "build"),
-        ("plant_models.fmu_plant", "WMRPlant", "prepare", "build"),
+        ("fmus.controller", "ControllerSlave", "prepare", "build"),
+        ("fmus.plant", "WMRPlant", "prepare", "build"),
         ("fmu_controller.mh_hinf", "MovingHorizonHinf", "evaluate", "controller"),
         ("fmu_controller.dfl", "DFLController", "evaluate", "controller"),
         ("plant_models.robot", "Robot", "do_step", "robot"),
@@ -211,7 +211,7 @@ class InsideTimer:
 
 
 class _StubSlave:
-    """Stands in for a :class:`~cosim.fmi.Slave` with every FMI call doing nothing: reads give
+    """Stands in for a :class:`~cosim.master.slave.Slave` with every FMI call doing nothing: reads give
     0.5, steps return OK. The rest (names, variables, model description) is the real FMU's."""
 
     def __init__(self, slave: Slave) -> None:

@@ -9,7 +9,7 @@ import sys
 import time
 from pathlib import Path
 
-from cosim.scenario import ScenarioError, load_scenario
+from cosim.scenario.format import ScenarioError, load_scenario
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 DEFAULT_FMU_DIR = Path("build") / "fmus"
@@ -69,7 +69,7 @@ class RunError(Exception):
 def _run_all(
     args: argparse.Namespace, scenarios: list, fmu_dir: Path | None, out_dirs: list[Path]
 ) -> list[dict]:
-    from cosim.metrics import format_summary
+    from cosim.results.metrics import format_summary
     from cosim.run import run_scenario
 
     all_metrics = []
@@ -93,9 +93,9 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from cosim.compare import metrics_table
-    from cosim.plots import write_overlay
-    from cosim.results import read_results, write_text_atomic
+    from cosim.results.compare import metrics_table
+    from cosim.results.plots import write_overlay
+    from cosim.results.writer import read_results, write_text_atomic
 
     scenarios, fmu_dir = _load_and_build(args)
     windows = [w.name for w in scenarios[0].windows]
@@ -118,8 +118,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_export_ssp(args: argparse.Namespace) -> int:
+    from cosim.export.ssp import export_fmus, export_ssp
     from cosim.fmu_build import build_for_command
-    from cosim.ssp import export_fmus, export_ssp
 
     scenario = load_scenario(args.scenario)
     build_for_command(export_fmus(scenario), args.fmu_dir, True, RunError)
@@ -143,7 +143,7 @@ def cmd_reference(args: argparse.Namespace) -> int:
 
 
 def cmd_export_crosscheck(args: argparse.Namespace) -> int:
-    from cosim.crosscheck import DEFAULT_SCENARIO, CrossCheckError, export_crosscheck
+    from cosim.export.crosscheck import DEFAULT_SCENARIO, CrossCheckError, export_crosscheck
 
     scenario = load_scenario(args.scenario or DEFAULT_SCENARIO)
     try:
@@ -154,7 +154,7 @@ def cmd_export_crosscheck(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from cosim.sweep_cli import sweep
+    from cosim.campaign.cli import sweep
 
     return sweep(args, RunError)
 
@@ -226,7 +226,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     xc.set_defaults(func=cmd_export_crosscheck, quiet=True)
 
-    from cosim.sweep_cli import add_sweep_parser
+    from cosim.campaign.cli import add_sweep_parser
 
     add_sweep_parser(sub, cmd_sweep, DEFAULT_FMU_DIR)
     return parser
@@ -267,7 +267,7 @@ def entry_point() -> None:
     times (``corrupted double-linked list``, exit 134, after all results were written).
     """
     code = main()
-    if "cosim.fmi" in sys.modules:
+    if "cosim.master.slave" in sys.modules:
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(code)

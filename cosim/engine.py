@@ -22,19 +22,19 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from cosim.scenario import ControllerSpec, ReferenceSpec, Scenario
-from cosim.wiring import default_links
+from cosim.scenario.format import ControllerSpec, ReferenceSpec, Scenario
+from cosim.scenario.wiring import default_links
 from fmu_controller.base import Controller, ControllerOutput
 from fmu_controller.config import DFLConfig, MHHinfConfig
-from fmu_controller.reference import FlatReference
-from fmu_controller.references import build_reference
 from plant_models.parameters import RobotParameters
 from plant_models.robot import STATE_NAMES, Robot
+from references.flat import FlatReference
+from references.library import build_reference
 
 #: The robot's parameters that events and signals may change during a run (as in WMRPlant).
 TUNABLE = ("m", "I", "tau_max")
 
-#: An observer receives each recorded row, in the order of ``cosim.results.COLUMNS``.
+#: An observer receives each recorded row, in the order of ``cosim.results.writer.COLUMNS``.
 Observer = Callable[[Sequence[float]], None]
 
 
@@ -124,7 +124,7 @@ class ReferenceColumns:
 def record(
     t: float, robot: Robot, xi_meas: np.ndarray, out: ControllerOutput, xi_d: Sequence[float]
 ) -> list[float]:
-    """One row in the order of ``cosim.results.COLUMNS``; ``xi_d`` is the reference at t, (5,)."""
+    """One row in the order of ``cosim.results.writer.COLUMNS``; ``xi_d`` is the reference at t, (5,)."""
     return [
         t,
         *robot.xi,

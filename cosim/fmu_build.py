@@ -5,12 +5,13 @@
 NAME is any of MHHinfController, DFLController, WMRPlant, SignalSource (default: all). An FMU is
 rebuilt only when its sources, this script or pythonfmu changed (``--clean``: always).
 
-Each FMU carries in its ``resources/`` a copy of the project's ``plant_models`` and
-``fmu_controller`` packages under one top-level package named after their content hash
-(``wmr_<hash>``), so that FMUs built from different versions of this project can share one
-Python interpreter, and a ``requirements.txt`` of what they import. The SignalSource FMU
-(disturbance signals for an SSP export) also needs three modules of ``cosim``
-(:data:`COSIM_FILES`), which every FMU carries with the two packages. pythonfmu writes no units
+Each FMU carries in its ``resources/`` a copy of the project's ``plant_models``, ``references``,
+``fmu_controller`` and ``fmus`` packages (without ``fmus/native``, the native FMUs' sources)
+under one top-level package named after their content hash (``wmr_<hash>``), so that FMUs
+built from different versions of this project can share one Python interpreter, and a
+``requirements.txt`` of what they import. The SignalSource FMU (disturbance signals for an SSP
+export) also needs the modules of ``cosim`` in :data:`COSIM_FILES`, which every FMU carries
+with the packages. pythonfmu writes no units
 and no InitialUnknowns; :func:`finish_model_description` adds them, declares every unit in
 UnitDefinitions, and checks that every variable has a description. Every FMU is then checked
 with ``fmpy.validation.validate_fmu``; a build with a problem fails.
@@ -30,9 +31,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-PACKAGES = ("plant_models", "fmu_controller")
+PACKAGES = ("plant_models", "references", "fmu_controller", "fmus")
 #: The modules of ``cosim`` the FMUs carry besides PACKAGES: SignalSource and the signal logic it runs.
-COSIM_FILES = ("cosim/__init__.py", "cosim/signals.py", "cosim/manipulators.py", "cosim/fmu_signal.py")
+COSIM_FILES = (
+    "cosim/__init__.py", "cosim/master/__init__.py", "cosim/master/signals.py",
+    "cosim/master/manipulators.py", "cosim/export/__init__.py", "cosim/export/signal_source.py",
+)
 #: The folder holding the packages (the repository, or site-packages once installed).
 ROOT = Path(__file__).resolve().parent.parent
 #: Where FMUs are built unless told otherwise: build/fmus below the working directory.
@@ -51,11 +55,11 @@ class FMUSpec:
 FMUS: dict[str, FMUSpec] = {
     spec.name: spec
     for spec in (
-        FMUSpec("MHHinfController", "fmu_controller.fmu_mhhinf",
+        FMUSpec("MHHinfController", "fmus.mhhinf",
                 ("numpy>=1.26", "scipy>=1.11", "clarabel>=0.9")),
-        FMUSpec("DFLController", "fmu_controller.fmu_dfl", ("numpy>=1.26",)),
-        FMUSpec("WMRPlant", "plant_models.fmu_plant", ("numpy>=1.26",)),
-        FMUSpec("SignalSource", "cosim.fmu_signal", ("numpy>=1.26",)),
+        FMUSpec("DFLController", "fmus.dfl", ("numpy>=1.26",)),
+        FMUSpec("WMRPlant", "fmus.plant", ("numpy>=1.26",)),
+        FMUSpec("SignalSource", "cosim.export.signal_source", ("numpy>=1.26",)),
     )
 }
 
@@ -118,7 +122,10 @@ class BuildError(Exception):
 
 def source_files() -> list[Path]:
     """The Python sources that go into every FMU, sorted."""
-    packaged = [p for pkg in PACKAGES for p in (ROOT / pkg).rglob("*.py") if "__pycache__" not in p.parts]
+    packaged = [
+        p for pkg in PACKAGES for p in (ROOT / pkg).rglob("*.py")
+        if "__pycache__" not in p.parts and "native" not in p.relative_to(ROOT).parts  # C FMUs' tools
+    ]
     return sorted([*packaged, *(ROOT / name for name in COSIM_FILES)])
 
 

@@ -1,7 +1,7 @@
 """``wmr-cosim reference SCENARIO``: the feasibility check of a scenario's reference, as text
-and as a figure of u_d against the torque limits (fmu_controller.feasibility).
+and as a figure of u_d against the torque limits (references.feasibility).
 
-The check is made at load (:func:`cosim.reference_table.resolve_reference`) for the
+The check is made at load (:func:`cosim.scenario.reference_table.resolve_reference`) for the
 controller's model over the run, after any time-scaling the scenario asks for; this module
 adds the check of the reference as given, for comparison, and draws both.
 """
@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 
 from cosim.engine import make_reference
-from cosim.plots import DPI, _new_figure
-from cosim.scenario import Scenario
-from fmu_controller.feasibility import FeasibilityLimits, FeasibilityReport, check, check_grid
-from fmu_controller.references import build_reference
+from cosim.results.plots import DPI, _new_figure
+from cosim.scenario.format import Scenario
+from references.feasibility import FeasibilityLimits, FeasibilityReport, check, check_grid
+from references.library import build_reference
 
 
 def _limits(scenario: Scenario) -> FeasibilityLimits:

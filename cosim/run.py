@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 
 from cosim.engine import RunStatistics, run_python
-from cosim.master import MasterError
-from cosim.metrics import compute_metrics
-from cosim.results import COLUMNS, ResultsWriter
-from cosim.scenario import Scenario
+from cosim.master.execution import MasterError
+from cosim.results.metrics import compute_metrics
+from cosim.results.writer import COLUMNS, ResultsWriter
+from cosim.scenario.format import Scenario
 from cosim.system import recorded_columns, run_fmu
 from fmu_controller.config import MHHinfConfig
 
@@ -75,7 +75,7 @@ def run_scenario(
     ``"complete": false``, the error, and for an FMU, which one and when, with every
     row up to the failure.
     """
-    from cosim.plots import write_figures  # matplotlib only when figures are made
+    from cosim.results.plots import write_figures  # matplotlib only when figures are made
 
     columns_recorded = recorded_columns(scenario) if engine == "fmu" else list(COLUMNS)
     recorder = ColumnRecorder(columns_recorded)

@@ -7,7 +7,7 @@ The paper's loop is two slaves, ``plant`` (WMRPlant.fmu, at the base step) and
     controller.tau1, tau2     → plant.tau1, tau2
     scenario disturbances     → plant.w1, w2          (manipulators)
 
-Every row records the columns of :data:`cosim.results.COLUMNS`, the reference ξ_d(t)
+Every row records the columns of :data:`cosim.results.writer.COLUMNS`, the reference ξ_d(t)
 computed from the scenario's ``[reference]`` as the Python engine does.
 """
 
@@ -19,13 +19,13 @@ from collections.abc import Callable, Collection, Sequence
 from pathlib import Path
 
 from cosim.engine import ReferenceColumns, RunStatistics, initial_state, make_reference
-from cosim.fmi import Slave
-from cosim.master import Connection, Execution, Member
-from cosim.results import COLUMNS
-from cosim.scenario import Scenario
+from cosim.master.execution import Connection, Execution, Member
+from cosim.master.slave import Slave
+from cosim.results.writer import COLUMNS
+from cosim.scenario.format import Scenario
 from fmu_controller.config import DFLConfig, MHHinfConfig
-from fmu_controller.references import to_json
 from plant_models.robot import STATE_NAMES
+from references.library import to_json
 
 #: The model name (and file stem) of the FMU for the plant and for each controller kind.
 FMU_NAMES = {"plant": "WMRPlant", "mh_hinf": "MHHinfController", "dfl": "DFLController"}
@@ -100,7 +100,7 @@ def controller_parameters(scenario: Scenario) -> dict[str, float | str]:
 def recorded_columns(scenario: Scenario) -> list[str]:
     """The columns of results.csv: :data:`COLUMNS` with the inputs and outputs of added FMUs
     inserted before the ``reference.*`` columns (which the master computes, so come last)."""
-    from cosim.wiring import fmu_variables_of
+    from cosim.scenario.wiring import fmu_variables_of
 
     extra = [
         f"{fmu.name}.{var}"
@@ -122,7 +122,7 @@ def build_execution(
     """The execution of ``scenario`` on the FMUs in ``fmu_dir``, and the reference columns.
 
     ``make_slave`` gives the slave of each instance, e.g. one kept loaded across runs
-    (cosim.slave_pool).
+    (cosim.master.pool).
     """
     reference = make_reference(scenario.reference, scenario.controller.model)
     plant = make_slave(plant_fmu(scenario, fmu_dir), "plant")

@@ -19,9 +19,9 @@ import numpy as np
 
 from fmu_controller.base import ControllerOutput, Status, same_instant
 from fmu_controller.config import DFLConfig
-from fmu_controller.reference import FlatReference
 from plant_models.parameters import RobotParameters
 from plant_models.robot import STATE_NAMES
+from references.flat import FlatReference
 
 #: Keys of the dictionary of :meth:`DFLController.get_state`.
 STATE_KEYS: tuple[str, ...] = ("eta", "eta_dot", "time", "started")

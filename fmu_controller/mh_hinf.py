@@ -19,8 +19,8 @@ from fmu_controller.base import ControllerOutput, Status, same_instant
 from fmu_controller.config import MHHinfConfig
 from fmu_controller.linearisation import ErrorModel, state_matrix
 from fmu_controller.lmi import HinfLMI, LMIData, LMISolution
-from fmu_controller.reference import FlatReference, wrap_angle
 from plant_models.parameters import RobotParameters
+from references.flat import FlatReference, wrap_angle
 
 #: Lower bound on u_jk,max of (13) [N·m], so that (12d) stays meaningful where u_d
 #: comes within this of the limit (the reference is then flagged as infeasible).

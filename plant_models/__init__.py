@@ -1,4 +1,7 @@
-"""The robot: model (1), its parameters, saturation (2) and a fixed-step integrator."""
+"""The robot: model (1), its parameters, saturation (2) and a fixed-step integrator.
+
+May import: numpy. Nothing else of the project: every other package builds on this one.
+"""
 
 __version__ = "0.1.0"
 

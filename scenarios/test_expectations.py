@@ -12,10 +12,10 @@ from pathlib import Path
 
 import pytest
 
-from cosim.expect import check
 from cosim.fmu_build import build
 from cosim.run import run_scenario
-from cosim.scenario import load_scenario
+from cosim.scenario.expect import check
+from cosim.scenario.format import load_scenario
 from cosim.system import fmus_needed
 
 HERE = Path(__file__).resolve().parent

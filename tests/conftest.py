@@ -12,7 +12,7 @@ import pytest
 
 from cosim.engine import LoopObjects, RunStatistics, build_objects, run_python
 from cosim.run import ColumnRecorder
-from cosim.scenario import Scenario, load_scenario
+from cosim.scenario.format import Scenario, load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "scenarios"

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from fmpy import extract, read_model_description
 
-from cosim.ecos import ecos_env, libpython_path
+from cosim.export.ecos import ecos_env, libpython_path
 from tests.fmu_support import OK, Slave, built_fmus  # noqa: F401 - the session fixture
 
 SOURCE = Path(__file__).resolve().parent.parent / "examples" / "c_host" / "fmi2_host.c"

@@ -15,12 +15,12 @@ from pathlib import Path
 import pytest
 
 from cosim import engine
-from cosim.campaign import expand, load_campaign
-from cosim.campaign_report import collect
+from cosim.campaign.report import collect
+from cosim.campaign.spec import expand, load_campaign
+from cosim.campaign.sweep import Pool, local_pool, run_cases
 from cosim.cli import main
-from cosim.overrides import OverrideError, apply_overrides, parse_path, set_value
-from cosim.scenario import ScenarioError
-from cosim.sweep import Pool, local_pool, run_cases
+from cosim.scenario.format import ScenarioError
+from cosim.scenario.overrides import OverrideError, apply_overrides, parse_path, set_value
 from tests.fmu_support import built_fmus  # noqa: F401  (fixture)
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -290,7 +290,7 @@ def test_sweep_on_a_dask_cluster_writes_the_same_cases_table_and_summary(tmp_pat
 def test_a_pooled_slave_is_reset_between_runs_and_replaced_when_the_reset_fails(built_fmus):  # noqa: F811
     from fmpy.fmi1 import FMICallException
 
-    from cosim.slave_pool import SlavePool
+    from cosim.master.pool import SlavePool
 
     pool = SlavePool()
     slave = pool(built_fmus["WMRPlant"], "plant")

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim.cli import main
-from cosim.results import read_results
+from cosim.results.writer import read_results
 from tests.conftest import SCENARIOS
 
 SHORT = """

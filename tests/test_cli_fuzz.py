@@ -20,7 +20,7 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from cosim.cli import main
-from cosim.scenario import ScenarioError, load_scenario
+from cosim.scenario.format import ScenarioError, load_scenario
 from tests.conftest import SCENARIOS
 from tests.test_scenario_fuzz import REPLACEMENTS, mutate, paths, to_toml
 

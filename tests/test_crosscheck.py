@@ -20,7 +20,7 @@ from fmpy.cross_check.validate_vendor_repo import validate_test_fmu
 from fmpy.util import read_csv, read_ref_opt_file, validate_result
 
 from cosim.cli import main
-from cosim.crosscheck import MODELS
+from cosim.export.crosscheck import MODELS
 from tests.fmu_support import OK, Slave
 
 #: fmpy's cross-check marks a result "passed" when fewer than this share of samples of every

@@ -10,9 +10,9 @@ import pytest
 from fmu_controller.base import Status
 from fmu_controller.config import DFL_GAIN_SETS, DFLConfig
 from fmu_controller.dfl import DFLController
-from fmu_controller.reference import EightReference
 from plant_models.parameters import RobotParameters
 from plant_models.robot import Robot
+from references.flat import EightReference
 
 STEP = 0.01  # communication step of plant and controller [s]
 PAPER_ERROR0 = np.array([0.0, -1.0, math.pi / 10, 0.6, 0.4])  # ξ_e(0) of Section IV

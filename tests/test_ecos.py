@@ -12,12 +12,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.ecos import read_ecos_csv, run_ecos, why_unavailable
+from cosim.export.ecos import read_ecos_csv, run_ecos, why_unavailable
 from fmu_controller.config import DFL_GAIN_SETS, MHHinfConfig
 from fmu_controller.dfl import DFLController
 from fmu_controller.mh_hinf import MovingHorizonHinf
-from fmu_controller.reference import EightReference
 from plant_models import Robot, RobotParameters
+from references.flat import EightReference
 from tests.fmu_support import built_fmus  # noqa: F401 - the session fixture
 
 pytestmark = pytest.mark.skipif(why_unavailable() is not None, reason=why_unavailable() or "")
@@ -94,7 +94,7 @@ def test_a_crash_after_ecos_finished_is_a_warning_before_it_an_error(
 ) -> None:
     """pythonfmu's exit-time destructors may kill the host after it wrote its results: that is
     reported as a warning with the complete CSV; a crash before the end stays an error."""
-    from cosim.ecos import EcosError
+    from cosim.export.ecos import EcosError
 
     fake = tmp_path / "ecos"
     fake.write_text(FAKE_ECOS)

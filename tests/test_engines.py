@@ -9,7 +9,7 @@ import pytest
 
 from cosim.engine import run_python
 from cosim.run import ColumnRecorder
-from cosim.scenario import load_scenario
+from cosim.scenario.format import load_scenario
 from cosim.system import run_fmu
 from tests.conftest import SCENARIOS
 from tests.fmu_support import built_fmus  # noqa: F401 - the session fixture

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from cosim.expect import Expectation, check
-from cosim.scenario import ScenarioError, load_scenario
+from cosim.scenario.expect import Expectation, check
+from cosim.scenario.format import ScenarioError, load_scenario
 
 METRICS = {
     "peak_tau_commanded": 4.2,

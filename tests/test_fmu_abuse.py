@@ -4,7 +4,7 @@ host process survives, and the instance is usable again after fmi2Reset.
 
 (NaN and infinite inputs, bad parameters and repeated instantiate/free cycles are in
 tests/test_fmus.py. A call on a freed instance cannot be answered by any FMU: the pointer is
-gone; the master refuses it before it reaches the FMU, see cosim/fmi.py.)
+gone; the master refuses it before it reaches the FMU, see cosim/master/slave.py.)
 """
 
 # ruff: noqa: F811 - the fixture built_fmus is imported from tests.fmu_support and used as a parameter
@@ -128,7 +128,7 @@ class _Panic(BaseException):
 def test_a_model_that_cannot_be_built_is_refused_at_initialisation(error: BaseException) -> None:
     """GuardedSlave builds its model at fmi2ExitInitializationMode; if that fails (with any
     exception, a panic included), the call still returns and every step is discarded, saying why."""
-    from plant_models.fmi_slave import GuardedSlave
+    from fmus.guard import GuardedSlave
 
     class Unbuildable(GuardedSlave):
         def __init__(self, **kwargs) -> None:

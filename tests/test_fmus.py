@@ -27,7 +27,7 @@ from fmpy.validation import validate_fmu
 
 from cosim.engine import build_objects, initial_state, make_controller, make_reference, run_python
 from cosim.run import ColumnRecorder
-from cosim.scenario import Scenario, load_scenario
+from cosim.scenario.format import Scenario, load_scenario
 from fmu_controller.base import Controller, same_instant
 from fmu_controller.mh_hinf import MovingHorizonHinf, tracking_error
 from tests.fmu_support import DISCARD, ERROR, OK, STATE, Slave, built_fmus  # noqa: F401

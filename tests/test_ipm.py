@@ -13,8 +13,8 @@ import pytest
 from fmu_controller import ipm
 from fmu_controller.linearisation import ErrorModel, state_matrix
 from fmu_controller.lmi import HinfLMI, LMIData
-from fmu_controller.reference import EightReference
 from plant_models import RobotParameters
+from references.flat import EightReference
 from tests.fmu_support import built_fmus  # noqa: F401 - the session fixture
 
 P = RobotParameters()

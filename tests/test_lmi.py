@@ -14,8 +14,8 @@ import pytest
 from fmu_controller.linearisation import ErrorModel, state_matrix
 from fmu_controller.lmi import HinfLMI, LMIData, LMISolution, lmi_matrices, unpack
 from fmu_controller.lmi_cvxpy import CvxpyHinfLMI
-from fmu_controller.reference import EightReference
 from plant_models import RobotParameters
+from references.flat import EightReference
 
 P = RobotParameters()
 XE0 = np.array([0.0, -1.0, np.pi / 10, 0.6, 0.4])
@@ -239,8 +239,8 @@ def test_direct_and_cvxpy_forms_give_the_same_closed_loop() -> None:
     2× headroom or more, over the first 25 s (transient, disturbance and recovery), with
     the same status bits at every sampling instant."""
     from cosim.engine import build_objects, run_python
-    from cosim.results import COLUMNS
-    from cosim.scenario import load_scenario
+    from cosim.results.writer import COLUMNS
+    from cosim.scenario.format import load_scenario
 
     scenario = load_scenario(Path(__file__).resolve().parent.parent / "scenarios" / "paper_fig4.toml")
     scenario = replace(scenario, stop_time=25.0)
@@ -270,7 +270,7 @@ def test_the_solver_reaches_lapack_without_loading_scipy_linalg() -> None:
         import sys
         from fmu_controller.linearisation import ErrorModel, state_matrix
         from fmu_controller.lmi import HinfLMI, LMIData
-        from fmu_controller.reference import EightReference
+        from references.flat import EightReference
         from plant_models import RobotParameters
         P = RobotParameters()
         lmi = HinfLMI(ErrorModel.from_parameters(P, (2, 2, 0.7, 0.5, 0.5)), 1.0, 2.0, 1.0, 1e-6, 1e-7)

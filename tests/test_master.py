@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 from cosim.engine import ReferenceColumns, make_reference
-from cosim.scenario import load_scenario
+from cosim.scenario.format import load_scenario
 from cosim.system import build_execution
 from tests.conftest import ROOT, SCENARIOS
 from tests.fmu_support import built_fmus  # noqa: F401 - the session fixture
@@ -126,7 +126,7 @@ def test_calls_on_a_freed_instance_are_refused_before_they_reach_the_fmu(built_f
     cannot answer it); the master's Slave refuses it with an error naming the instance."""
     import pytest
 
-    from cosim.fmi import Slave
+    from cosim.master.slave import Slave
 
     slave = Slave(built_fmus["WMRPlant"], "freed")
     with pytest.raises(RuntimeError, match=r"freed.*not instantiated"):
@@ -147,7 +147,7 @@ def test_calls_on_a_freed_instance_are_refused_before_they_reach_the_fmu(built_f
 def test_extracted_copies_of_old_builds_are_pruned(built_fmus: dict[str, Path], tmp_path: Path) -> None:  # noqa: F811
     """Each build of an FMU is extracted once beside it; folders of other builds of the same FMU
     unused for a day go, recent ones and other FMUs' stay."""
-    from cosim.fmi import STALE_AFTER, extracted
+    from cosim.master.slave import STALE_AFTER, extracted
 
     fmu = tmp_path / "WMRPlant.fmu"
     fmu.write_bytes(built_fmus["WMRPlant"].read_bytes())
@@ -182,7 +182,7 @@ class _Description:
 
 
 class FakeSlave:
-    """The part of cosim.fmi.Slave the master uses, on a Python function of the inputs: an
+    """The part of cosim.master.slave.Slave the master uses, on a Python function of the inputs: an
     output is f(inputs) with the dependencies it declares (None: all inputs)."""
 
     def __init__(self, name: str, inputs: list[str], outputs: dict[str, tuple]) -> None:
@@ -228,7 +228,7 @@ class FakeSlave:
 def test_a_recorded_output_is_read_after_the_inputs_it_depends_on() -> None:
     """S.y feeds C and D.d feeds S.w at the same level; S.yw depends on w and is recorded: it must
     be read after w is written at that point, never with the w of the point before."""
-    from cosim.master import Connection, Execution, Member
+    from cosim.master.execution import Connection, Execution, Member
 
     source = FakeSlave("S", ["w"], {"y": (lambda u: 0.1, ()), "yw": (lambda u: u["w"] + 0.1, ("w",))})
     feeder = FakeSlave("D", [], {"d": (lambda u: 100.0, ())})
@@ -244,7 +244,7 @@ def test_a_recorded_output_is_read_after_the_inputs_it_depends_on() -> None:
 def test_an_input_is_set_only_when_its_value_changes_and_a_sign_of_zero_is_a_change() -> None:
     """The master sets an input again only when its value changed, bitwise: 0.0 → −0.0 is set
     (the FMU would otherwise keep +0.0), NaN is always set, and a new run sets everything again."""
-    from cosim.master import Connection, Execution, Member
+    from cosim.master.execution import Connection, Execution, Member
 
     values = iter([1.0, 1.0, 0.0, -0.0, -0.0, math.nan, math.nan, 2.0, 2.0])
     source = FakeSlave("S", [], {"y": (lambda u: next(values), ())})
@@ -268,7 +268,7 @@ def test_a_held_value_reaches_a_slave_whose_points_are_not_its_sources(source_ev
     every point of its source got it there already (left out of the plan), one that is not must
     get it at its own next point. C's input, as set on the slave and as recorded, is the y of
     S's last point at or before C's."""
-    from cosim.master import Connection, Execution, Member
+    from cosim.master.execution import Connection, Execution, Member
 
     steps = {"S": 0}
     source = FakeSlave("S", [], {"y": (lambda u: float(steps["S"]), ())})
@@ -289,7 +289,7 @@ def test_a_held_value_reaches_a_slave_whose_points_are_not_its_sources(source_ev
 
 
 def test_two_connections_into_one_input_are_refused() -> None:
-    from cosim.master import Connection, Execution, Member
+    from cosim.master.execution import Connection, Execution, Member
 
     members = {name: Member(FakeSlave(name, [], {"y": (lambda u: 1.0, ())}), 1) for name in ("A", "B")}
     members["C"] = Member(FakeSlave("C", ["u"], {}), 1)
@@ -302,7 +302,7 @@ def test_a_manipulated_held_value_is_written_at_every_point_of_its_target() -> N
     """S (every 4) feeds C.u (every 2) through a manipulator that adds t: C is due at every
     point of S, but the manipulated value changes with t, so it is written at each of C's
     points, not only at S's."""
-    from cosim.master import Connection, Execution, Member
+    from cosim.master.execution import Connection, Execution, Member
 
     source = FakeSlave("S", [], {"y": (lambda u: 1.0, ())})
     sink = FakeSlave("C", ["u"], {})
@@ -319,7 +319,7 @@ def test_plans_are_kept_by_phase_only_for_a_short_period() -> None:
     """Steps of 101 and 103 base steps repeat only every 10403: the plans are then looked up by
     which slaves are due (four kinds here), not kept for every phase; each slave still steps at
     its own points."""
-    from cosim.master import Connection, Execution, Member
+    from cosim.master.execution import Connection, Execution, Member
 
     source = FakeSlave("S", [], {"y": (lambda u: 1.0, ())})
     sink = FakeSlave("C", ["u"], {})

@@ -1,4 +1,4 @@
-"""Tests of cosim.metrics on synthetic columns with known answers."""
+"""Tests of cosim.results.metrics on synthetic columns with known answers."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from cosim.metrics import compute_metrics, format_summary
-from cosim.results import COLUMNS
+from cosim.results.metrics import compute_metrics, format_summary
+from cosim.results.writer import COLUMNS
 from fmu_controller.base import Status
 
 WINDOWS = [("whole", 0.0, 10.0), ("early", 0.0, 2.0), ("late", 5.0, 10.0)]

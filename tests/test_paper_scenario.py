@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cosim.metrics import tracking_errors
+from cosim.results.metrics import tracking_errors
 from fmu_controller.base import Status
 from fmu_controller.mh_hinf import MovingHorizonHinf
 from tests.conftest import SCENARIOS, Run, run_file

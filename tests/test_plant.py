@@ -96,7 +96,7 @@ def test_the_robot_fmus_outputs_follow_every_change_of_state_inputs_and_tunable_
     """WMRPlant computes its outputs once per change: a step, new inputs, a retuned tau_max
     (the applied torque changes with no new input) and a restored FMU state each show at the
     next read; reads in between give the same values."""
-    from plant_models.fmu_plant import WMRPlant
+    from fmus.plant import WMRPlant
 
     plant = WMRPlant(instance_name="plant")
     vr = {v.name: v.value_reference for v in plant.vars.values()}

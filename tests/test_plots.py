@@ -1,4 +1,4 @@
-"""Tests of cosim.plots: the expected PNG files are written, fig5 only with a γ."""
+"""Tests of cosim.results.plots: the expected PNG files are written, fig5 only with a γ."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.plots import write_figures, write_overlay
-from cosim.results import COLUMNS
+from cosim.results.plots import write_figures, write_overlay
+from cosim.results.writer import COLUMNS
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -58,6 +58,6 @@ def test_write_overlay(tmp_path: Path) -> None:
 
 
 def test_import_is_cheap() -> None:
-    code = "import sys, cosim.plots; sys.exit('matplotlib' in sys.modules)"
+    code = "import sys, cosim.results.plots; sys.exit('matplotlib' in sys.modules)"
     done = subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).parent.parent, check=False)
     assert done.returncode == 0

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from fmu_controller.reference import EightReference, FlatReference, wrap_angle
 from plant_models import RobotParameters, dynamics
+from references.flat import EightReference, FlatReference, wrap_angle
 
 ROBOT = RobotParameters()
 

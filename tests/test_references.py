@@ -12,13 +12,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.scenario import ScenarioError, load_scenario
-from fmu_controller.feasibility import FeasibilityLimits, along_path_profile, check, scale_uniformly
-from fmu_controller.paths import CircleReference, PolylineReference, WaypointReference
-from fmu_controller.reference import EightReference, FlatReference
-from fmu_controller.references import build_reference, from_json, to_json
-from fmu_controller.time_scaling import scaled
+from cosim.scenario.format import ScenarioError, load_scenario
 from plant_models import RobotParameters
+from references.feasibility import FeasibilityLimits, along_path_profile, check, scale_uniformly
+from references.flat import EightReference, FlatReference
+from references.library import build_reference, from_json, to_json
+from references.paths import CircleReference, PolylineReference, WaypointReference
+from references.time_scaling import scaled
 from tests.fmu_support import built_fmus  # noqa: F401 - the session fixture
 from tests.test_reference import assert_open_loop_follows
 
@@ -304,7 +304,7 @@ def test_run_refuses_an_impossible_request_and_writes_nothing(tmp_path: Path) ->
 def test_controller_fmu_takes_a_reference_definition_and_refuses_a_bad_one(
     built_fmus: dict[str, Path],  # noqa: F811
 ) -> None:
-    from cosim.fmi import Slave
+    from cosim.master.slave import Slave
 
     circle = {"kind": "circle", "radius": 0.8, "speed": 0.35, "clockwise": True}
     cases = [

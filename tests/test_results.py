@@ -1,4 +1,4 @@
-"""Tests of cosim.results: CSV format, exact round trip, atomic replacement, abort."""
+"""Tests of cosim.results.writer: CSV format, exact round trip, atomic replacement, abort."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cosim.results import COLUMNS, UNITS, ResultsWriter, read_results
+from cosim.results.writer import COLUMNS, UNITS, ResultsWriter, read_results
 
 STATUS = COLUMNS.index("controller.status")
 

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.scenario import ScenarioError, load_scenario
-from cosim.signals import GaussianNoise, TableSignal, WindowedSine
+from cosim.master.signals import GaussianNoise, TableSignal, WindowedSine
+from cosim.scenario.format import ScenarioError, load_scenario
 from fmu_controller.config import DFL_GAIN_SETS, DFLConfig, MHHinfConfig
 from plant_models.parameters import RobotParameters
 

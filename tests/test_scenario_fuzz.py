@@ -16,7 +16,7 @@ from typing import Any
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from cosim.scenario import ScenarioError, load_scenario
+from cosim.scenario.format import ScenarioError, load_scenario
 from tests.conftest import SCENARIOS
 
 BASE = tomllib.loads((SCENARIOS / "paper_fig4.toml").read_text())

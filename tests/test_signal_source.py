@@ -1,4 +1,4 @@
-"""SignalSource.fmu (cosim/fmu_signal.py): the scenario's signals and events of one input, as an
+"""SignalSource.fmu (cosim/export/signal_source.py): the scenario's signals and events of one input, as an
 FMU that gives at every communication point exactly what the Python master's manipulator gives
 an input nothing else feeds; and the JSON definitions it is given."""
 
@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.fmu_signal import SignalSource
-from cosim.manipulators import Event, InputManipulator, event_definition, event_from_definition
-from cosim.signals import (
+from cosim.export.signal_source import SignalSource
+from cosim.master.manipulators import Event, InputManipulator, event_definition, event_from_definition
+from cosim.master.signals import (
     GaussianNoise,
     Pulse,
     Ramp,

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.manipulators import InputManipulator
-from cosim.signals import (
+from cosim.master.manipulators import InputManipulator
+from cosim.master.signals import (
     SIGNAL_KINDS,
     GaussianNoise,
     Pulse,

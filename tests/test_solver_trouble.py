@@ -15,8 +15,8 @@ from fmu_controller.base import Status
 from fmu_controller.config import MHHinfConfig
 from fmu_controller.lmi import HinfLMI, LMISolution
 from fmu_controller.mh_hinf import MovingHorizonHinf
-from fmu_controller.reference import EightReference
 from plant_models import Robot, RobotParameters
+from references.flat import EightReference
 
 P = RobotParameters()
 BROKEN = (1.0, 2.0)  # s: the interval in which every solve goes wrong

@@ -1,4 +1,4 @@
-"""The SSP export of a scenario (cosim/ssp.py): its SystemStructure.ssd against the FMUs, the
+"""The SSP export of a scenario (cosim/export/ssp.py): its SystemStructure.ssd against the FMUs, the
 disturbances as SignalSource components, and the exported paper scenario run in a third-party
 SSP tool, the Ecos command-line simulator.
 
@@ -28,14 +28,14 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from cosim.ecos import SSD_NS, SSV_NS, read_ecos_csv, run_ecos, why_unavailable
-from cosim.manipulators import Event, event_from_definition
+from cosim.export.ecos import SSD_NS, SSV_NS, read_ecos_csv, run_ecos, why_unavailable
+from cosim.export.ssp import PARAMETER_SET, export_ssp
+from cosim.master.manipulators import Event, event_from_definition
+from cosim.master.signals import signal_definition, signal_from_definition
 from cosim.run import ColumnRecorder
-from cosim.scenario import Scenario, load_scenario
-from cosim.signals import signal_definition, signal_from_definition
-from cosim.ssp import PARAMETER_SET, export_ssp
+from cosim.scenario.format import Scenario, load_scenario
+from cosim.scenario.wiring import EventSpec, FMUSpec
 from cosim.system import recorded_columns, run_fmu
-from cosim.wiring import EventSpec, FMUSpec
 from tests.fmu_support import built_fmus  # noqa: F401 - the session fixture
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"

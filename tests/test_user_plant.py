@@ -21,9 +21,9 @@ from pythonfmu import FmuBuilder
 
 from cosim.cli import main
 from cosim.engine import run_python
-from cosim.results import read_results
+from cosim.results.writer import read_results
 from cosim.run import ColumnRecorder
-from cosim.scenario import ScenarioError, load_scenario
+from cosim.scenario.format import ScenarioError, load_scenario
 from cosim.system import recorded_columns, run_fmu
 from tests.fmu_support import built_fmus  # noqa: F401 - the session fixture
 
@@ -121,9 +121,9 @@ def test_the_ssp_export_gives_the_users_robot_its_own_parameters(
 ) -> None:
     """The exported SSD sets only parameters the user's robot FMU has (WMRPlant's
     integration_step it lacks), with ξ(0), and the [plant.parameters] values."""
-    from cosim.ecos import SSV_NS
-    from cosim.ssp import export_ssp
-    from cosim.wiring import fmu_variables_of
+    from cosim.export.ecos import SSV_NS
+    from cosim.export.ssp import export_ssp
+    from cosim.scenario.wiring import fmu_variables_of
     from tests.test_ssp import read_ssd
 
     path = variant(example, "friction", "[plant.initial_state]",

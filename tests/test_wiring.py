@@ -22,10 +22,10 @@ from pythonfmu import FmuBuilder
 
 from cosim.cli import main
 from cosim.engine import run_python
-from cosim.results import COLUMNS, read_results
+from cosim.master.signals import GaussianNoise, Pulse, Ramp, Step, TableSignal, WindowedSine
+from cosim.results.writer import COLUMNS, read_results
 from cosim.run import run_scenario
-from cosim.scenario import ScenarioError, load_scenario
-from cosim.signals import GaussianNoise, Pulse, Ramp, Step, TableSignal, WindowedSine
+from cosim.scenario.format import ScenarioError, load_scenario
 from tests.conftest import ROOT, SCENARIOS
 from tests.fmu_support import built_fmus  # noqa: F401 - the session fixture
 
@@ -345,7 +345,7 @@ def test_both_engines_count_the_same_lmi_solves(events: dict) -> None:
 
 
 def w2_signals(folder: Path) -> list:
-    """The six kinds of signal on plant.w2, in disjoint windows, as objects of cosim.signals."""
+    """The six kinds of signal on plant.w2, in disjoint windows, as objects of cosim.master.signals."""
     return [
         WindowedSine(amplitude=0.8, period=0.5, phase=0.3, start=0.0, stop=0.6),
         Step(amplitude=-0.6, start=0.7, stop=1.2),

@@ -1,0 +1,231 @@
+"""A scenario as an SSP 1.0 archive (``.ssp``): the plant and controller FMUs, their connections,
+the scenario's disturbances as signal-source FMUs, the parameter values as one parameter set,
+and the default experiment.
+
+The archive holds ``SystemStructure.ssd`` and the FMUs under ``resources/``::
+
+    plant                 resources/WMRPlant.fmu
+    controller            resources/MHHinfController.fmu (or DFLController.fmu)
+    <instance>_<input>    resources/SignalSource.fmu, one component per disturbed input
+
+SSP 1.0 has no signal sources of its own (and Ecos reads no signal dictionaries), so the
+signals and events of a scenario that act on an input nothing else feeds (the plant's w1 and
+w2) travel as a SignalSource component (:mod:`cosim.export.signal_source`) whose String parameters
+``signals`` and ``events`` carry their definitions as JSON, with its output ``y`` connected to
+that input: ``plant_w1.y → plant.w1``. What SSP cannot hold is refused with a ValueError:
+signals or events on an input a connection feeds (the master adds them to the connected value;
+an SSP connection only copies), on a parameter, and FMUs the scenario adds. The parameter
+values (the robot and its initial state ξ(0), the controller's model, reference and tuning,
+the signal definitions) form the parameter set :data:`PARAMETER_SET`, which a tool applies on
+request (Ecos: ``--parameterSet scenario``).
+
+The XML is written as Ecos reads it: literal ``ssd:``/``ssc:``/``ssv:`` prefixes, ``version="1.0"``
+and every connected variable declared as a connector of its component. SSP 1.0 has one
+communication step for the whole system in most tools (Ecos included); the controller's step of
+the scenario is not part of the archive.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import xml.etree.ElementTree as ET
+import zipfile
+from collections.abc import Collection, Mapping, Sequence
+from pathlib import Path
+
+from cosim.engine import initial_state, make_reference
+from cosim.export.ecos import SSC_NS, SSD_NS, add_parameter_set, fmu_variable_types
+from cosim.export.signal_source import SignalSource
+from cosim.scenario.format import Scenario
+from cosim.scenario.wiring import Link, builtin_variables, fmu_variables_of
+from cosim.system import (
+    FMU_NAMES,
+    controller_parameters,
+    fmus_needed,
+    plant_fmu,
+    plant_parameters,
+    reference_parameters,
+)
+
+#: The name of the parameter set holding the scenario's values.
+PARAMETER_SET = "scenario"
+#: The scenario's own components, written first.
+COMPONENTS = ("plant", "controller")
+#: The model name (and file stem) of the signal-source FMU.
+SOURCE_FMU = "SignalSource"
+#: The output of a signal-source component.
+SOURCE_OUTPUT = "y"
+
+
+def _ssd(tag: str) -> str:
+    """The qualified name of an element of the SystemStructureDescription namespace."""
+    return f"{{{SSD_NS}}}{tag}"
+
+
+def manipulated_inputs(scenario: Scenario) -> list[tuple[str, str]]:
+    """The (instance, input) pairs the scenario's disturbances and events act on, sorted."""
+    return sorted(scenario.manipulators())
+
+
+def source_component(instance: str, variable: str) -> str:
+    """The name of the signal-source component that drives ``instance.variable``."""
+    return f"{instance}_{variable}"
+
+
+def check_exportable(scenario: Scenario) -> None:
+    """Raise ValueError if ``scenario`` needs more than SSP can hold (see the module docstring)."""
+    problems = []
+    if scenario.fmus:
+        names = ", ".join(f.name for f in scenario.fmus)
+        problems.append(f"it adds FMUs of its own ({names}); only 'plant' and 'controller' are exported")
+    fed = {(lk.target, lk.input) for lk in scenario.links}
+    causality = builtin_variables(scenario.controller.kind)
+    for instance, variable in manipulated_inputs(scenario):
+        where = f"{instance}.{variable}"
+        if causality.get(instance, {}).get(variable) != "input":
+            problems.append(f"it has disturbances or events on {where}, which is not an input")
+        elif (instance, variable) in fed:
+            problems.append(
+                f"it has disturbances or events on {where}, which a connection feeds (an SSP "
+                "connection copies a value; it cannot add a signal to it)"
+            )
+    outside = [lk for lk in scenario.links if {lk.source, lk.target} - set(COMPONENTS)]
+    if outside:
+        problems.append(f"it connects instances other than plant and controller: {outside}")
+    if "reference" in reference_parameters(scenario):
+        kind = scenario.reference.kind
+        problems.append(f"its reference ({kind}, or time-scaled) is a String parameter; the SSP export "
+                        "carries the plain eight's a1, a2, a3 only")
+    if problems:
+        raise ValueError(
+            f"scenario {scenario.name!r} cannot be exported as SSP: " + "; ".join(problems) + ". "
+            "The SSP holds the plant and controller FMUs, their connections, and signal-source "
+            "FMUs for the signals and events on inputs nothing else feeds."
+        )
+
+
+def export_fmus(scenario: Scenario) -> list[str]:
+    """The model names of the FMUs the archive of ``scenario`` holds (to build before exporting)."""
+    return [*fmus_needed([scenario]), *([SOURCE_FMU] if manipulated_inputs(scenario) else [])]
+
+
+def fmu_sources(scenario: Scenario, fmu_dir: Path) -> dict[str, Path]:
+    """{component: built FMU file} of the scenario's plant, controller and signal sources."""
+    kinds = {"plant": FMU_NAMES["plant"], "controller": FMU_NAMES[scenario.controller.kind]}
+    kinds.update({source_component(*key): SOURCE_FMU for key in manipulated_inputs(scenario)})
+    sources = {name: fmu_dir / f"{model}.fmu" for name, model in kinds.items()}
+    sources["plant"] = plant_fmu(scenario, fmu_dir)  # the user's robot, if the scenario has one
+    for name, path in sources.items():
+        if not path.is_file():
+            raise FileNotFoundError(f"{name}: no FMU at {path} (build it with cosim.fmu_build.build)")
+    return sources
+
+
+def source_links(scenario: Scenario) -> list[Link]:
+    """``<instance>_<input>.y → instance.input`` for every input the scenario manipulates."""
+    return [Link(source_component(i, v), SOURCE_OUTPUT, i, v) for i, v in manipulated_inputs(scenario)]
+
+
+def scenario_parameters(
+    scenario: Scenario, plant_names: Collection[str] | None = None
+) -> dict[str, dict[str, float | str]]:
+    """{component: {parameter: value}}: the plant's with ξ(0) (of ``plant_names``, the robot
+    FMU's parameters, for a user's robot), the controller's, and each signal source's JSON
+    ``signals`` and ``events``."""
+    reference = make_reference(scenario.reference, scenario.controller.model)
+    xi0 = initial_state(scenario, reference)
+    params: dict[str, dict[str, float | str]] = {
+        "plant": dict(plant_parameters(scenario, xi0, plant_names)),
+        "controller": dict(controller_parameters(scenario)),
+    }
+    for (instance, variable), manipulator in sorted(scenario.manipulators().items()):
+        encoded = SignalSource.encode(list(manipulator.signals), list(manipulator.events))
+        params[source_component(instance, variable)] = dict(encoded)
+    return params
+
+
+def connectors_of(
+    links: Sequence[Link], causalities: Mapping[str, Mapping[str, str]]
+) -> dict[str, dict[str, str]]:
+    """{component: {variable: "input"|"output"}} of every variable a link uses, in link order.
+
+    ``causalities`` is {component: {variable: causality}} from the FMUs; a link whose output is
+    not an output, or whose input is not an input, of its FMU raises ValueError.
+    """
+    connectors: dict[str, dict[str, str]] = {name: {} for name in causalities}
+    for lk in links:
+        for component, variable, kind in ((lk.source, lk.output, "output"), (lk.target, lk.input, "input")):
+            found = causalities[component].get(variable)
+            if found != kind:
+                raise ValueError(f"{component}.{variable} is not an {kind} of its FMU (causality {found!r})")
+            connectors[component][variable] = kind
+    return connectors
+
+
+def _add_component(
+    elements: ET.Element, name: str, source: str, connectors: Mapping[str, str]
+) -> ET.Element:
+    """An ssd:Component with its ssd:Connectors (each a Real); returns the component."""
+    component = ET.SubElement(elements, _ssd("Component"), {"name": name, "source": source})
+    block = ET.SubElement(component, _ssd("Connectors"))
+    for variable, kind in connectors.items():
+        connector = ET.SubElement(block, _ssd("Connector"), {"name": variable, "kind": kind})
+        ET.SubElement(connector, f"{{{SSC_NS}}}Real")
+    return component
+
+
+def _add_connections(system: ET.Element, links: Sequence[Link]) -> None:
+    """One ssd:Connection per link."""
+    block = ET.SubElement(system, _ssd("Connections"))
+    for lk in links:
+        ET.SubElement(
+            block,
+            _ssd("Connection"),
+            {"startElement": lk.source, "startConnector": lk.output, "endElement": lk.target,
+             "endConnector": lk.input},
+        )
+
+
+def system_structure(scenario: Scenario, sources: Mapping[str, Path]) -> ET.ElementTree:
+    """The SystemStructure.ssd of ``scenario`` whose components run the FMU files ``sources``."""
+    links = [*scenario.links, *source_links(scenario)]
+    causalities = {name: fmu_variables_of(path) for name, path in sources.items()}
+    connectors = connectors_of(links, causalities)
+    plant_names = [n for n, kind in causalities["plant"].items() if kind in ("parameter", "tunable")]
+    parameters = scenario_parameters(scenario, plant_names)
+    root = ET.Element(_ssd("SystemStructureDescription"), {"name": scenario.name, "version": "1.0"})
+    system = ET.SubElement(root, _ssd("System"), {"name": scenario.name})
+    elements = ET.SubElement(system, _ssd("Elements"))
+    for name, path in sources.items():
+        component = _add_component(elements, name, f"resources/{path.name}", connectors[name])
+        add_parameter_set(component, PARAMETER_SET, parameters[name], fmu_variable_types(path), name)
+    _add_connections(system, links)
+    ET.SubElement(
+        root, _ssd("DefaultExperiment"), {"startTime": "0.0", "stopTime": repr(float(scenario.stop_time))}
+    )
+    ET.indent(root)
+    return ET.ElementTree(root)
+
+
+def export_ssp(scenario: Scenario, fmu_dir: Path, out: Path) -> Path:
+    """Write ``scenario`` as the SSP 1.0 archive ``out`` (a ``.ssp`` zip) of the FMUs in ``fmu_dir``.
+
+    Raises ValueError for a scenario the archive cannot hold (see :func:`check_exportable`).
+    Returns ``out``.
+    """
+    check_exportable(scenario)
+    sources = fmu_sources(scenario, Path(fmu_dir))
+    tree = system_structure(scenario, sources)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="ssp_", dir=out.parent) as tmp:
+        ssd = Path(tmp) / "SystemStructure.ssd"
+        tree.write(ssd, encoding="UTF-8", xml_declaration=True)
+        partial = Path(tmp) / out.name
+        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as archive:
+            archive.write(ssd, "SystemStructure.ssd")
+            for path in sorted(set(sources.values())):  # one copy of SignalSource.fmu for all sources
+                archive.write(path, f"resources/{path.name}", compress_type=zipfile.ZIP_STORED)
+        shutil.move(partial, out)  # a failed export leaves no half-written archive
+    return out

@@ -1,0 +1,83 @@
+"""MHHinfController: Algorithm 1 as an FMI 2.0 co-simulation slave (a thin adapter)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pythonfmu import DefaultExperiment
+
+from fmu_controller.base import same_instant
+from fmu_controller.config import MHHinfConfig
+from fmu_controller.mh_hinf import MovingHorizonHinf
+from fmus.controller import ControllerSlave
+from fmus.guard import non_negative
+
+_C_UNITS = ("1/m", "1/m", "1/rad", "s/m", "s/rad")
+
+
+class MHHinfController(ControllerSlave):
+    """The moving-horizon H∞ tracking controller of Chen et al. 2009, Algorithm 1.
+
+    Solves the LMI problem (31) once per sampling instant k·Ts and applies
+    u = K_k (ξ − ξ_d) + u_d (16) to the newest measurement at every communication
+    point, never beyond tau_max. A step that would pass over a sampling instant is
+    refused with fmi2Discard: the master's step must divide Ts.
+    """
+
+    description = (
+        "Moving-horizon H-infinity tracking controller for a differential-drive robot (Chen et al. 2009)"
+    )
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=50.0, step_size=0.2)
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        c = MHHinfConfig()
+        self.add_parameter("Ts", c.Ts, "s", "sampling time of the LMI problem (31)")
+        self.add_parameter("r_c", c.r_c, "1", "ellipsoid level r_c of (31a)")
+        self.add_parameter("q1", c.q1, "1", "weight of r in the cost of (31)")
+        self.add_parameter("q2", c.q2, "1", "weight of gamma^2 in the cost of (31)")
+        self.add_parameter("tau_max", c.tau_max, "N.m", "torque limit the controller commands within")
+        for j, (weight, unit) in enumerate(zip(c.c_weights, _C_UNITS, strict=True), start=1):
+            self.add_parameter(
+                f"c{j}", weight, unit, f"performance output weight C[{j},{j}] of (7b)", check=non_negative
+            )
+        self.add_integer_parameter(
+            "umax_grid", c.umax_grid, "points on [t_k, t_k + Ts] for the minimum of (13)", 2
+        )
+        self.add_parameter("lmi_margin", c.lmi_margin, "1", "margin of the strict inequalities of (31)")
+        self.add_parameter("eps_margin", c.eps_margin, "1", "relative slack on the least feasible r")
+        self.add_parameter(
+            "check_tol", c.check_tol, "1", "tolerance of the eigenvalue check of each solution"
+        )
+
+    def model_tau_max(self) -> float:
+        return self.values["tau_max"]
+
+    def config(self) -> MHHinfConfig:
+        v = self.values
+        return MHHinfConfig(
+            Ts=v["Ts"],
+            r_c=v["r_c"],
+            q1=v["q1"],
+            q2=v["q2"],
+            tau_max=v["tau_max"],
+            c_weights=tuple(v[f"c{j}"] for j in range(1, 6)),
+            umax_grid=int(v["umax_grid"]),
+            lmi_margin=v["lmi_margin"],
+            eps_margin=v["eps_margin"],
+            check_tol=v["check_tol"],
+        )
+
+    def make_controller(self) -> MovingHorizonHinf:
+        return MovingHorizonHinf(self.config(), self.reference(), self.model(), self.start_time)
+
+    def advance(self, t: float, h: float) -> str | None:
+        controller = self.controller
+        assert isinstance(controller, MovingHorizonHinf)
+        t_next = controller.next_sample_time()  # the instant after the one just evaluated
+        if t + h > t_next and not same_instant(t + h, t_next):
+            return (
+                f"step from t = {t:g} s by {h:g} s would pass over the sampling instant "
+                f"t = {t_next:g} s: the communication step must divide Ts = {controller.config.Ts:g} s"
+            )
+        return None
