@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import stat
 import tempfile
 from pathlib import Path
 
@@ -210,3 +212,29 @@ def test_read_results_rejects_ragged_rows(tmp_path: Path) -> None:
     path.write_text('"time","plant.x"\n0.0,1.0\n0.01\n')
     with pytest.raises(ValueError, match=":3:"):
         read_results(path)
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o002, 0o027, 0o077])
+def test_results_folder_follows_the_umask(tmp_path: Path, umask: int) -> None:
+    """The results folder gets 0o777 less the umask, as ``mkdir`` gives any folder (it was
+    always 0o700, the mode of the temporary folder it was staged in), and so do its files
+    (0o666 less the umask); committed or aborted alike."""
+    previous = os.umask(umask)
+    try:
+        committed = tmp_path / "ok"
+        with ResultsWriter(committed) as writer:
+            writer.add_row(_rows(1)[0])
+            writer.commit({})
+        replaced = tmp_path / "ok"  # a second run into the same folder: the replacement too
+        with ResultsWriter(replaced) as writer:
+            writer.commit({})
+        aborted = tmp_path / "failed"
+        with ResultsWriter(aborted) as writer:
+            writer.abort(error="test")
+    finally:
+        os.umask(previous)
+    for folder in (replaced, aborted):
+        assert stat.S_IMODE(folder.stat().st_mode) == 0o777 & ~umask, folder
+        for name in ("results.csv", "metrics.json"):
+            assert stat.S_IMODE((folder / name).stat().st_mode) == 0o666 & ~umask, name
+    assert _leftovers(tmp_path) == []

@@ -12,6 +12,10 @@ renamed into place, then the old one deleted. A failed run (:meth:`ResultsWriter
 moved into place too, with ``"complete": false`` and the error in ``metrics.json``: the rows up
 to the failure are kept because they are what explains it. A process that is killed outright
 leaves its hidden staging folder behind and the old results untouched.
+
+The staging folder, and so the results folder, gets the mode of any folder the user makes
+(0o777 less the umask), not ``tempfile.mkdtemp``'s 0o700: others may read the results where
+the umask lets them.
 """
 
 from __future__ import annotations
@@ -20,8 +24,8 @@ import csv
 import json
 import math
 import os
+import secrets
 import shutil
-import tempfile
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
@@ -132,6 +136,23 @@ def write_text_atomic(path: Path, text: str, newline: str | None = None) -> None
     partial.replace(path)
 
 
+def new_folder(parent: Path, prefix: str) -> Path:
+    """A new empty folder ``<parent>/<prefix><random hex>``, made with mode 0o777 less the umask
+    (as ``mkdir`` makes any folder; ``tempfile.mkdtemp`` makes 0o700 ones).
+
+    Raises:
+        FileExistsError: no free name in 100 draws (not expected).
+    """
+    for _ in range(100):
+        folder = parent / f"{prefix}{secrets.token_hex(6)}"
+        try:
+            folder.mkdir()
+        except FileExistsError:
+            continue
+        return folder
+    raise FileExistsError(f"no free name {prefix}… in {parent}")
+
+
 def check_replaceable(target: Path) -> None:
     """Refuse a target that exists and is not an earlier results folder (which is replaced whole).
 
@@ -181,7 +202,7 @@ class ResultsWriter:
         self._fields = [""] * len(self.columns)  # the text of each value of the last row
         self._last: list[object] = [None] * len(self.columns)  # and the value it is the text of (floats)
         self.target.parent.mkdir(parents=True, exist_ok=True)
-        self.staging = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.partial-", dir=self.target.parent))
+        self.staging = new_folder(self.target.parent, f".{self.target.name}.partial-")
         self._file = open(self.staging / RESULTS_CSV, "w", encoding="utf-8", newline="")  # noqa: SIM115
         self._file.write(",".join(f'"{c}"' for c in self.columns) + "\n")
         self.rows = 0
@@ -281,7 +302,7 @@ class ResultsWriter:
         if self.target.exists() or self.target.is_symlink():
             if not self.target.is_dir():
                 raise FileExistsError(f"{self.target} exists and is not a folder")
-            old = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.old-", dir=self.target.parent))
+            old = new_folder(self.target.parent, f".{self.target.name}.old-")
             old.rmdir()  # only its unique name is wanted; renaming onto a folder is not portable
             os.rename(self.target, old)
         try:
