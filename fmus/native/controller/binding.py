@@ -1,0 +1,372 @@
+"""ctypes binding of the native controller core (mhhinf.c), for tests and benchmarks.
+
+:func:`build` compiles the core into a shared library (``cc -std=c99 -O2 -fPIC -shared``,
+libc and libm only); :class:`NativeCore` drives it with the interface of
+``fmu_controller.mh_hinf.MovingHorizonHinf`` (``evaluate``, ``reset``, ``get_state``,
+``set_state``).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import os
+import subprocess
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from fmu_controller.base import ControllerOutput
+from fmu_controller.config import MHHinfConfig
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parents[2]
+SOURCE = HERE / "mhhinf.c"
+IPM_DIR = REPO / "fmu_controller"
+WARNINGS = ("-Wall", "-Wextra", "-pedantic")
+
+#: return codes of mhhinf.h
+MH_OK, MH_BAD_PARAMETER, MH_BAD_INPUT, MH_OUT_OF_MEMORY, MH_SKIPPED_INSTANT = range(5)
+
+
+def build(out_dir: Path, extra: Sequence[str] = (), cc: str | None = None) -> Path:
+    """Compile mhhinf.c (with fmu_controller/sdp_ipm.c included) into out_dir; the library's path.
+
+    Raises:
+        RuntimeError: the compiler failed or warned (the message has its output).
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    lib = out_dir / ("libmhhinf" + ("_" + str(abs(hash(tuple(extra)))) if extra else "") + ".so")
+    cmd = [
+        cc or os.environ.get("CC", "cc"),
+        "-std=c99",
+        "-O2",
+        "-fPIC",
+        "-shared",
+        *WARNINGS,
+        *extra,
+        "-I",
+        str(IPM_DIR),
+        str(SOURCE),
+        "-o",
+        str(lib),
+        "-lm",
+    ]
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if proc.returncode != 0 or proc.stderr.strip():
+        raise RuntimeError(f"{' '.join(cmd)} failed or warned:\n{proc.stderr}")
+    return lib
+
+
+class Config(ctypes.Structure):
+    """mh_config of mhhinf.h."""
+
+    _fields_ = [
+        ("m", ctypes.c_double),
+        ("I", ctypes.c_double),
+        ("b", ctypes.c_double),
+        ("l", ctypes.c_double),
+        ("a1", ctypes.c_double),
+        ("a2", ctypes.c_double),
+        ("a3", ctypes.c_double),
+        ("reference", ctypes.c_char_p),
+        ("Ts", ctypes.c_double),
+        ("r_c", ctypes.c_double),
+        ("q1", ctypes.c_double),
+        ("q2", ctypes.c_double),
+        ("tau_max", ctypes.c_double),
+        ("c", ctypes.c_double * 5),
+        ("umax_grid", ctypes.c_int),
+        ("lmi_margin", ctypes.c_double),
+        ("eps_margin", ctypes.c_double),
+        ("check_tol", ctypes.c_double),
+        ("start_time", ctypes.c_double),
+    ]
+
+
+class Output(ctypes.Structure):
+    """mh_output of mhhinf.h."""
+
+    _fields_ = [
+        ("tau", ctypes.c_double * 2),
+        ("xi_d", ctypes.c_double * 5),
+        ("status", ctypes.c_int),
+        ("gamma", ctypes.c_double),
+        ("eps", ctypes.c_double),
+        ("lyapunov_ratio", ctypes.c_double),
+        ("solve_time", ctypes.c_double),
+        ("solves", ctypes.c_int),
+        ("iterations", ctypes.c_int),
+    ]
+
+
+_D = ctypes.POINTER(ctypes.c_double)
+_I = ctypes.POINTER(ctypes.c_int)
+
+
+def load(path: Path) -> ctypes.CDLL:
+    """The library with the prototypes of mhhinf.h set."""
+    lib = ctypes.CDLL(str(path))
+    lib.mh_config_default.argtypes = [ctypes.POINTER(Config)]
+    lib.mh_config_default.restype = None
+    lib.mh_config_check.argtypes = [ctypes.POINTER(Config), ctypes.c_char_p, ctypes.c_size_t]
+    lib.mh_create.argtypes = [
+        ctypes.POINTER(Config),
+        ctypes.POINTER(ctypes.c_void_p),
+        ctypes.c_char_p,
+        ctypes.c_size_t,
+    ]
+    lib.mh_free.argtypes = [ctypes.c_void_p]
+    lib.mh_free.restype = None
+    lib.mh_reset.argtypes = [ctypes.c_void_p]
+    lib.mh_reset.restype = None
+    lib.mh_evaluate.argtypes = [
+        ctypes.c_void_p,
+        ctypes.c_double,
+        _D,
+        ctypes.POINTER(Output),
+        ctypes.c_char_p,
+        ctypes.c_size_t,
+    ]
+    lib.mh_reference_at.argtypes = [ctypes.c_void_p, ctypes.c_double, _D, _D]
+    lib.mh_next_sample_time.argtypes = [ctypes.c_void_p]
+    lib.mh_next_sample_time.restype = ctypes.c_double
+    lib.mh_state_size.argtypes = [ctypes.c_void_p]
+    lib.mh_state_size.restype = ctypes.c_size_t
+    lib.mh_get_state.argtypes = [ctypes.c_void_p, _D]
+    lib.mh_get_state.restype = None
+    lib.mh_set_state.argtypes = [ctypes.c_void_p, _D, ctypes.c_char_p, ctypes.c_size_t]
+    lib.mh_conic_data_of.argtypes = [
+        ctypes.c_void_p,
+        ctypes.c_int,
+        _D,
+        _D,
+        _D,
+        ctypes.c_double,
+        ctypes.c_double,
+        _D,
+        _D,
+        _D,
+        _I,
+        _I,
+        _I,
+    ]
+    lib.mh_check_point.argtypes = [
+        ctypes.c_void_p,
+        _D,
+        _D,
+        _D,
+        ctypes.c_int,
+        ctypes.c_double,
+        ctypes.c_int,
+        ctypes.c_double,
+        _D,
+    ]
+    return lib
+
+
+def _p(a: np.ndarray) -> ctypes._Pointer:
+    return a.ctypes.data_as(_D)
+
+
+class NativeError(ValueError):
+    """A call of the core returned an error code; ``code`` is it."""
+
+    def __init__(self, code: int, message: str) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+class NativeCore:
+    """The C core with MovingHorizonHinf's interface.
+
+    Args:
+        lib: from :func:`load`.
+        config: the tuning (MHHinfConfig).
+        robot: m, I, b, l of the prediction model, as a mapping or an object with those attributes.
+        eight: (a1, a2, a3) of the eight.
+        reference: the ``reference`` string parameter (None: the eight).
+        start_time: t_0 [s].
+    """
+
+    def __init__(
+        self,
+        lib: ctypes.CDLL,
+        config: MHHinfConfig,
+        robot: object,
+        eight=(2.0, 2.0 / 4.0, 7.0),
+        reference: str | None = None,
+        start_time: float = 0.0,
+        **overrides: float,
+    ) -> None:
+        self.lib = lib
+        cfg = Config()
+        lib.mh_config_default(ctypes.byref(cfg))
+        for name in ("m", "I", "b", "l"):
+            setattr(cfg, name, float(getattr(robot, name)))
+        cfg.a1, cfg.a2, cfg.a3 = (float(x) for x in eight)
+        self._ref = None if reference is None else reference.encode()
+        cfg.reference = self._ref
+        for name in ("Ts", "r_c", "q1", "q2", "tau_max", "lmi_margin", "eps_margin", "check_tol"):
+            setattr(cfg, name, float(getattr(config, name)))
+        cfg.c[:] = [float(x) for x in config.c_weights]
+        cfg.umax_grid = int(config.umax_grid)
+        cfg.start_time = float(start_time)
+        for name, value in overrides.items():
+            setattr(cfg, name, value)
+        self.config = config
+        msg = ctypes.create_string_buffer(512)
+        handle = ctypes.c_void_p()
+        code = lib.mh_create(ctypes.byref(cfg), ctypes.byref(handle), msg, 512)
+        if code != MH_OK:
+            raise NativeError(code, msg.value.decode())
+        self.handle = handle
+        self._out = Output()
+        self._xi = np.zeros(5)
+        self._msg = msg
+
+    def close(self) -> None:
+        if getattr(self, "handle", None):
+            self.lib.mh_free(self.handle)
+            self.handle = ctypes.c_void_p()
+
+    def __del__(self) -> None:
+        self.close()
+
+    def reset(self) -> None:
+        self.lib.mh_reset(self.handle)
+
+    def evaluate(self, t: float, xi: np.ndarray) -> ControllerOutput:
+        self._xi[:] = xi
+        code = self.lib.mh_evaluate(
+            self.handle, float(t), _p(self._xi), ctypes.byref(self._out), self._msg, 512
+        )
+        if code != MH_OK:
+            raise NativeError(code, self._msg.value.decode())
+        o = self._out
+        return ControllerOutput(
+            tau=np.array(o.tau[:]),
+            xi_d=np.array(o.xi_d[:]),
+            status=int(o.status),
+            gamma=o.gamma,
+            eps=o.eps,
+            lyapunov_ratio=o.lyapunov_ratio,
+            solve_time=o.solve_time,
+            solves=int(o.solves),
+            iterations=int(o.iterations),
+        )
+
+    def reference_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        xi_d, u_d = np.zeros(5), np.zeros(2)
+        code = self.lib.mh_reference_at(self.handle, float(t), _p(xi_d), _p(u_d))
+        if code != MH_OK:
+            raise NativeError(code, f"reference at t = {t!r} refused")
+        return xi_d, u_d
+
+    def next_sample_time(self) -> float:
+        return float(self.lib.mh_next_sample_time(self.handle))
+
+    def get_state(self) -> np.ndarray:
+        state = np.zeros(self.lib.mh_state_size(self.handle))
+        self.lib.mh_get_state(self.handle, _p(state))
+        return state
+
+    def set_state(self, state: np.ndarray) -> None:
+        state = np.ascontiguousarray(state, dtype=float)
+        code = self.lib.mh_set_state(self.handle, _p(state), self._msg, 512)
+        if code != MH_OK:
+            raise NativeError(code, self._msg.value.decode())
+
+    def conic_data(
+        self,
+        form: int,
+        A: np.ndarray,
+        x_e: np.ndarray,
+        u_max: np.ndarray,
+        r_max: float | None,
+        dissipation: float | None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(G's values, h, c) of problem ``form`` as the C core builds them."""
+        values, h, c = np.zeros(1024), np.zeros(1024), np.zeros(64)
+        nnz, m, n = ctypes.c_int(), ctypes.c_int(), ctypes.c_int()
+        A, x_e, u_max = (np.ascontiguousarray(a, dtype=float) for a in (A, x_e, u_max))
+        code = self.lib.mh_conic_data_of(
+            self.handle,
+            form,
+            _p(A),
+            _p(x_e),
+            _p(u_max),
+            math.nan if r_max is None else r_max,
+            math.nan if dissipation is None else dissipation,
+            _p(values),
+            _p(h),
+            _p(c),
+            ctypes.byref(nnz),
+            ctypes.byref(m),
+            ctypes.byref(n),
+        )
+        if code != MH_OK:
+            raise NativeError(code, "bad form")
+        return values[: nnz.value].copy(), h[: m.value].copy(), c[: n.value].copy()
+
+    def check_point(
+        self,
+        A: np.ndarray,
+        x_e: np.ndarray,
+        u_max: np.ndarray,
+        r_max: float | None,
+        dissipation: float | None,
+        z: np.ndarray,
+    ) -> int:
+        """The number of inequalities of (31) the C check finds violated at z (27,)."""
+        A, x_e, u_max, z = (np.ascontiguousarray(a, dtype=float) for a in (A, x_e, u_max, z[:27]))
+        return int(
+            self.lib.mh_check_point(
+                self.handle,
+                _p(A),
+                _p(x_e),
+                _p(u_max),
+                int(r_max is not None),
+                r_max or 0.0,
+                int(dissipation is not None),
+                dissipation or 0.0,
+                _p(z),
+            )
+        )
+
+
+def python_run(scenario: str | Path, native: NativeCore | None = None) -> list[tuple]:
+    """The scenario run by the Python engine with MovingHorizonHinf, the native core (if given)
+    fed the same measurement at every communication point: [(t, ξ (5,), Python's output,
+    the core's output or None)], one per point. The closed loop is Python's."""
+    from cosim.engine import LoopObjects, build_objects, run_python
+    from cosim.scenario.format import load_scenario
+
+    sc = load_scenario(Path(scenario))
+    objects = build_objects(sc)
+    py = objects.controller
+    rows: list[tuple] = []
+
+    class Tee:
+        def reset(self) -> None:
+            py.reset()
+            if native is not None:
+                native.reset()
+
+        def evaluate(self, t: float, xi: np.ndarray) -> ControllerOutput:
+            a = py.evaluate(t, xi)
+            b = None if native is None else native.evaluate(t, xi)
+            rows.append((t, np.array(xi, dtype=float), a, b))
+            return a
+
+    run_python(sc, objects=LoopObjects(objects.reference, Tee(), objects.robot))
+    return rows
+
+
+def write_trajectory(scenario: str | Path, path: str | Path) -> None:
+    """The measured trajectory of a Python run as lines "t x y phi v omega" (%.17g)."""
+    rows = python_run(scenario)
+    with open(path, "w", encoding="ascii") as f:
+        for t, xi, _, _ in rows:
+            f.write(" ".join(f"{v:.17g}" for v in (t, *xi)) + "\n")

@@ -1,0 +1,65 @@
+/* A command-line driver of the controller core, for the sanitiser build
+ * (fmus/native/sanitize_core.sh, tests/test_native_core.py).
+ *
+ * Reads lines "t x y phi v omega" (a measured trajectory, SI units) from stdin, evaluates the
+ * controller with the default configuration at each, and prints one line per point:
+ * "t status tau1 tau2 gamma eps solves iterations" (%.17g). After the last point it saves the
+ * state, resets, restores the state and evaluates the last point again, which must give the
+ * same torques (exit 3 otherwise). Exit 0 on success, 1 on a refused call, 2 on bad input.
+ */
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "mhhinf.h"
+
+int main(void) {
+    mh_config cfg;
+    mh_controller *c = NULL;
+    char msg[256];
+    mh_config_default(&cfg);
+    if (mh_create(&cfg, &c, msg, sizeof msg) != MH_OK) {
+        fprintf(stderr, "mh_create: %s\n", msg);
+        return 1;
+    }
+    double t, xi[5], last_t = 0.0, last_xi[5] = {0}, last_tau[2] = {0};
+    mh_output out;
+    int n = 0;
+    double *state = malloc(sizeof(double) * mh_state_size(c));
+    double *before = malloc(sizeof(double) * mh_state_size(c));
+    if (!state || !before) {
+        mh_free(c);
+        return 1;
+    }
+    while (scanf("%lf %lf %lf %lf %lf %lf", &t, &xi[0], &xi[1], &xi[2], &xi[3], &xi[4]) == 6) {
+        mh_get_state(c, before);
+        if (mh_evaluate(c, t, xi, &out, msg, sizeof msg) != MH_OK) {
+            fprintf(stderr, "mh_evaluate at t = %g: %s\n", t, msg);
+            free(state);
+            free(before);
+            mh_free(c);
+            return 1;
+        }
+        printf("%.17g %d %.17g %.17g %.17g %.17g %d %d\n", t, out.status, out.tau[0], out.tau[1], out.gamma, out.eps,
+               out.solves, out.iterations);
+        last_t = t;
+        memcpy(last_xi, xi, sizeof xi);
+        memcpy(last_tau, out.tau, sizeof last_tau);
+        n++;
+    }
+    int rc = n > 0 ? 0 : 2;
+    if (n > 0) { /* the state before the last point, restored into a reset controller */
+        mh_get_state(c, state);
+        mh_reset(c);
+        if (mh_set_state(c, before, msg, sizeof msg) != MH_OK ||
+            mh_evaluate(c, last_t, last_xi, &out, msg, sizeof msg) != MH_OK ||
+            memcmp(out.tau, last_tau, sizeof last_tau) != 0) {
+            fprintf(stderr, "state round trip failed: %s\n", msg);
+            rc = 3;
+        }
+    }
+    free(state);
+    free(before);
+    mh_free(c);
+    return rc;
+}

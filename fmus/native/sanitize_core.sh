@@ -1,0 +1,28 @@
+#!/bin/sh
+# Build the native controller core with AddressSanitizer and UBSan and run it on a measured
+# trajectory (default: the paper's run, recorded by the Python engine), failing on any report.
+#
+#   fmus/native/sanitize_core.sh [trajectory.txt]
+#
+# trajectory.txt: lines "t x y phi v omega"; without it, it is recorded first with
+# /work/venv/bin/python (or $PYTHON) from scenarios/paper_fig4.toml.
+set -eu
+here=$(cd "$(dirname "$0")" && pwd)
+repo=$(cd "$here/../.." && pwd)
+out=${TMPDIR:-/tmp}/mhhinf_sanitize.$$
+mkdir -p "$out"
+trap 'rm -rf "$out"' EXIT
+cc=${CC:-cc}
+"$cc" -std=c99 -O1 -g -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sanitize-recover=all \
+    -Wall -Wextra -pedantic -Werror -I "$repo/fmu_controller" -I "$here/controller" \
+    "$here/controller/mhhinf.c" "$here/controller/drive_core.c" -o "$out/drive_core" -lm
+traj=${1:-}
+if [ -z "$traj" ]; then
+    traj="$out/paper_fig4.txt"
+    (cd "$repo" && "${PYTHON:-/work/venv/bin/python}" -c \
+        "import sys; from fmus.native.controller.binding import write_trajectory; write_trajectory(*sys.argv[1:])" \
+        scenarios/paper_fig4.toml "$traj")
+fi
+ASAN_OPTIONS=detect_leaks=1:abort_on_error=0:exitcode=99 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
+    "$out/drive_core" < "$traj" > "$out/out.txt"
+echo "sanitised run: $(wc -l < "$out/out.txt") points, no report"

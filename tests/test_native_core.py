@@ -1,0 +1,302 @@
+"""The native controller core (fmus/native/controller/mhhinf.c) against the Python controller.
+
+The core is compiled here (cc -std=c99 -O2 -fPIC -shared, -lm) and loaded with ctypes
+(fmus/native/controller/binding.py). What is held:
+  - the generated LMI data (lmi_data.h) is what fmus/native/generate.py writes now, and the
+    C-evaluated conic data equal _ConicForm's (bitwise for the A(t) of (8), to 1e-15 relative
+    for a dense A, where the order of a sum differs) for random parameters;
+  - the C check of (31) decides as HinfLMI.check_solution on solved and on spoilt points;
+  - the reference of (33) for the eight equals FlatReference's bitwise;
+  - Algorithm 1: fed the measured trajectory of a Python-engine run, the core gives the same
+    status and number of solves at every communication point and torques within the bounds
+    stated per scenario (measured, see TAU_BOUND);
+  - the sanitiser build runs the paper's run without report; save/restore of the state
+    continues bitwise; bad parameters are refused with a message naming them.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fmu_controller.config import MHHinfConfig
+from fmu_controller.linearisation import ErrorModel, state_matrix
+from fmu_controller.lmi import HinfLMI, LMIData, LMISolution, unpack
+from fmus.native import generate
+from fmus.native.controller import binding
+from plant_models.parameters import RobotParameters
+from references.flat import EightReference
+
+REPO = Path(__file__).resolve().parents[1]
+SCENARIOS = REPO / "scenarios"
+
+#: Measured bounds of |τ_C − τ_Python| [N·m] over the whole run (the closed loop is Python's, the
+#: core fed the same measurements). Where the solution of (31) is unique the two agree to
+#: round-off amplified by the LMI's conditioning (K = Y Q⁻¹ by Gauss–Jordan here, LAPACK in
+#: Python; P_k enters (12e) at the next instant): ≤ 1.5e-8 measured on these runs.
+TAU_BOUND = {
+    "paper_fig4": 1e-8,
+    "fault_half_torque": 1e-8,
+    "fault_heavy_robot": 1e-7,
+    "step_disturbance": 1e-8,
+}
+
+
+@pytest.fixture(scope="module")
+def lib(tmp_path_factory: pytest.TempPathFactory):
+    if shutil.which("cc") is None:
+        pytest.skip("no C compiler")
+    return binding.load(binding.build(tmp_path_factory.mktemp("native_core")))
+
+
+def _core(
+    lib, config: MHHinfConfig | None = None, robot: RobotParameters | None = None, **kw
+) -> binding.NativeCore:
+    return binding.NativeCore(lib, config or MHHinfConfig(), robot or RobotParameters(), **kw)
+
+
+# -- (a) the generated data ---------------------------------------------------------------------
+def test_generated_header_is_up_to_date() -> None:
+    assert generate.HEADER.read_text(encoding="utf-8") == generate.generate(), (
+        "fmus/native/controller/lmi_data.h differs from a fresh generation: "
+        "run python fmus/native/generate.py"
+    )
+
+
+def _random_setup(rng: np.random.Generator) -> tuple[MHHinfConfig, RobotParameters]:
+    cfg = MHHinfConfig(
+        r_c=float(rng.uniform(0.3, 3.0)),
+        q1=float(rng.uniform(0.1, 5.0)),
+        q2=float(rng.uniform(0.1, 5.0)),
+        c_weights=tuple(float(x) for x in rng.uniform(0.0, 3.0, 5)),
+        lmi_margin=float(10 ** rng.uniform(-9, -3)),
+    )
+    robot = RobotParameters(
+        m=float(rng.uniform(10, 200)),
+        I=float(rng.uniform(0.5, 10)),
+        b=float(rng.uniform(0.03, 0.3)),
+        l=float(rng.uniform(0.1, 1.0)),
+    )
+    return cfg, robot
+
+
+def _python_lmi(cfg: MHHinfConfig, robot: RobotParameters) -> HinfLMI:
+    return HinfLMI(
+        ErrorModel.from_parameters(robot, cfg.c_weights),
+        cfg.r_c,
+        cfg.q1,
+        cfg.q2,
+        cfg.lmi_margin,
+        cfg.check_tol,
+    )
+
+
+def _instance(rng: np.random.Generator, key: tuple[bool, bool], dense: bool) -> LMIData:
+    xi_d = np.array([0.0, 0.0, rng.uniform(-4, 4), rng.uniform(0.01, 1.0), 0.0])
+    A = rng.normal(size=(5, 5)) if dense else state_matrix(xi_d)
+    return LMIData(
+        A,
+        rng.normal(size=5),
+        rng.uniform(0.01, 4.0, 2),
+        float(rng.uniform(0, 3)) if key[0] else None,
+        float(rng.uniform(0.5, 3)) if key[1] else None,
+    )
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_conic_data_equal_python(lib, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    cfg, robot = (MHHinfConfig(), RobotParameters()) if seed == 0 else _random_setup(rng)
+    core, lmi = _core(lib, cfg, robot), _python_lmi(cfg, robot)
+    for key, form in lmi._forms.items():
+        for dense in (False, True):
+            data = _instance(rng, key, dense)
+            values, h, c = core.conic_data(
+                2 * key[0] + key[1], data.A, data.x_e, data.u_max, data.r_max, data.dissipation
+            )
+            want_values, want_h = form.values(data.A), form.constant(data)
+            assert np.array_equal(h, want_h) and np.array_equal(c, form.c)
+            if dense:  # the sums over A's entries in another order: round-off only
+                np.testing.assert_allclose(
+                    values, want_values, rtol=1e-15, atol=1e-15 * np.abs(want_values).max()
+                )
+            else:  # A(t) of (8): one product per entry, the same operations
+                assert np.array_equal(values, want_values), f"{key}: {np.abs(values - want_values).max()}"
+
+
+def test_check_decides_as_python(lib) -> None:
+    """Solved points pass both checks; points spoilt in Q, Y, g or r fail both (or pass both)."""
+    rng = np.random.default_rng(7)
+    cfg, robot = MHHinfConfig(), RobotParameters()
+    core, lmi = _core(lib, cfg, robot), _python_lmi(cfg, robot)
+    agree = 0
+    for _ in range(12):
+        key = (bool(rng.integers(2)), True)
+        data = _instance(rng, key, dense=False)
+        data = LMIData(data.A, 0.3 * data.x_e, data.u_max + 1.0, None if not key[0] else 50.0, 40.0)
+        sol = lmi.solve(data)
+        assert sol.ok
+        z = np.concatenate([sol.Q[np.triu_indices(5)], sol.Y.ravel(), [sol.g, sol.r]])
+        for spoil in (None, "Q", "Y", "g", "r"):
+            zz = z.copy()
+            if spoil == "Q":
+                zz[0] = -abs(zz[0])
+            elif spoil == "Y":
+                zz[15:25] *= 1e3
+            elif spoil == "g":
+                zz[25] = -1.0
+            elif spoil == "r":
+                zz[26] = data.r_max + 1.0
+            Q, Y, g, r = unpack(zz)
+            py_bad = lmi.check_solution(data, LMISolution("optimal", Q, Y, g, r, 0, 0.0, ""))
+            c_bad = core.check_point(data.A, data.x_e, data.u_max, data.r_max, data.dissipation, zz)
+            assert bool(py_bad) == bool(c_bad), (spoil, py_bad, c_bad)
+            if spoil is None:
+                assert not py_bad
+            agree += 1
+    assert agree == 60
+
+
+# -- (b) the reference, linearisation and u_max ----------------------------------------------------
+@pytest.mark.parametrize("a", [(2.0, 0.5, 7.0), (1.3, 0.8, 3.1), (0.7, 2.2, 11.0)])
+def test_eight_reference_equal_python(lib, a: tuple[float, float, float]) -> None:
+    robot = RobotParameters()
+    core = _core(lib, eight=a)
+    ref = EightReference(robot, *a)
+    times = np.concatenate(
+        [np.linspace(0, 200, 4001), np.arange(0, 100, 0.2), [a[2] * math.pi * k for k in range(1, 8)]]
+    )
+    for t in times:
+        xi_d, u_d = core.reference_at(float(t))
+        want_xi, want_u = ref.at(float(t))
+        assert np.array_equal(xi_d, want_xi) and np.array_equal(u_d, want_u), (
+            t,
+            xi_d - want_xi,
+            u_d - want_u,
+        )
+
+
+# -- (c) Algorithm 1 ------------------------------------------------------------------------------------
+def _compare(lib, scenario: str) -> tuple[float, list[tuple]]:
+    rows = binding.python_run(SCENARIOS / f"{scenario}.toml", _core(lib))
+    worst = 0.0
+    for t, _, a, b in rows:
+        assert a.status == b.status, f"{scenario} t = {t:g}: status {a.status} (Python) vs {b.status} (C)"
+        assert a.solves == b.solves, f"{scenario} t = {t:g}: {a.solves} solves (Python) vs {b.solves} (C)"
+        assert np.array_equal(a.xi_d, b.xi_d)
+        worst = max(worst, float(np.abs(a.tau - b.tau).max()))
+        if np.isfinite(a.gamma):
+            assert b.gamma == pytest.approx(a.gamma, rel=1e-6)
+        assert b.eps == pytest.approx(a.eps, rel=1e-6, abs=1e-12)
+        assert (
+            math.isnan(a.lyapunov_ratio) and math.isnan(b.lyapunov_ratio)
+        ) or b.lyapunov_ratio == pytest.approx(a.lyapunov_ratio, rel=1e-6, abs=1e-9)
+    return worst, rows
+
+
+def test_paper_run_equal_python(lib) -> None:
+    worst, rows = _compare(lib, "paper_fig4")
+    assert len(rows) == 251
+    assert any(a.status & 1 for _, _, a, _ in rows), "the paper's run relaxes ε somewhere"
+    assert worst <= TAU_BOUND["paper_fig4"], worst
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["fault_half_torque", "fault_heavy_robot", "step_disturbance"])
+def test_fault_runs_equal_python(lib, scenario: str) -> None:
+    worst, rows = _compare(lib, scenario)
+    bits = {a.status for _, _, a, _ in rows}
+    assert any(s & 1 for s in bits) or any(s & 32 for s in bits), "relaxation or restart occurs"
+    assert worst <= TAU_BOUND[scenario], worst
+
+
+# -- state, sanitiser, bad parameters ----------------------------------------------------------------------
+def test_state_round_trip_continues_bitwise(lib) -> None:
+    rows = binding.python_run(SCENARIOS / "paper_fig4.toml")
+    core = _core(lib)
+    for t, xi, _, _ in rows[:100]:
+        core.evaluate(t, xi)
+    state = core.get_state()
+    first = [core.evaluate(t, xi) for t, xi, _, _ in rows[100:160]]
+    other = _core(lib)
+    other.evaluate(rows[0][0], rows[0][1])  # another history, then the saved state
+    other.set_state(state)
+    again = [other.evaluate(t, xi) for t, xi, _, _ in rows[100:160]]
+    for a, b in zip(first, again, strict=True):
+        assert np.array_equal(a.tau, b.tau) and a.status == b.status and a.gamma == b.gamma
+    assert np.array_equal(other.get_state(), core.get_state())
+    bad = state.copy()
+    bad[42] = 1000.0
+    with pytest.raises(binding.NativeError, match="sample_status"):
+        other.set_state(bad)
+
+
+@pytest.mark.slow
+def test_sanitiser_build_paper_run(tmp_path: Path) -> None:
+    if shutil.which("cc") is None:
+        pytest.skip("no C compiler")
+    probe = subprocess.run(
+        ["cc", "-fsanitize=address,undefined", "-x", "c", "-", "-o", str(tmp_path / "probe")],
+        input="int main(void){return 0;}",
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    if probe.returncode != 0:
+        pytest.skip("the compiler has no AddressSanitizer/UBSan")
+    traj = tmp_path / "paper_fig4.txt"
+    binding.write_trajectory(SCENARIOS / "paper_fig4.toml", traj)
+    proc = subprocess.run(
+        ["sh", str(REPO / "fmus/native/sanitize_core.sh"), str(traj)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "251 points, no report" in proc.stdout
+
+
+@pytest.mark.parametrize(
+    ("name", "value"),
+    [
+        ("m", 0.0),
+        ("I", -1.0),
+        ("b", math.nan),
+        ("l", math.inf),
+        ("Ts", 0.0),
+        ("r_c", -1.0),
+        ("q1", math.nan),
+        ("q2", 0.0),
+        ("tau_max", -4.0),
+        ("lmi_margin", 0.0),
+        ("eps_margin", math.inf),
+        ("check_tol", -1e-7),
+        ("a3", 0.0),
+        ("umax_grid", 1),
+        ("start_time", -1.0),
+    ],
+)
+def test_bad_parameter_refused_by_name(lib, name: str, value: float) -> None:
+    with pytest.raises(binding.NativeError, match=rf"parameter {name} must be") as err:
+        _core(lib, **{name: value})
+    assert err.value.code == binding.MH_BAD_PARAMETER
+
+
+def test_bad_weights_and_inputs_refused(lib) -> None:
+    with pytest.raises(binding.NativeError, match="parameter c3 must be"):
+        _core(lib, config=MHHinfConfig(c_weights=(1.0, 1.0, 1.0, 1.0, 1.0)), c=(1.0, 1.0, -1.0, 1.0, 1.0))
+    core = _core(lib)
+    with pytest.raises(binding.NativeError, match="measurement phi is not finite") as err:
+        core.evaluate(0.0, np.array([0.0, 0.0, math.nan, 0.0, 0.0]))
+    assert err.value.code == binding.MH_BAD_INPUT
+    core.evaluate(0.0, np.array([0.0, -1.0, 0.3, 0.6, 0.4]))
+    with pytest.raises(binding.NativeError, match="was skipped") as err:
+        core.evaluate(0.5, np.zeros(5))
+    assert err.value.code == binding.MH_SKIPPED_INSTANT
+    with pytest.raises(binding.NativeError, match="backwards"):
+        core.evaluate(-0.1, np.zeros(5))
