@@ -11,10 +11,11 @@ under one top-level package named after their content hash (``wmr_<hash>``), so 
 built from different versions of this project can share one Python interpreter, and a
 ``requirements.txt`` of what they import. The SignalSource FMU (disturbance signals for an SSP
 export) also needs the modules of ``cosim`` in :data:`COSIM_FILES`, which every FMU carries
-with the packages. pythonfmu writes no units
-and no InitialUnknowns; :func:`finish_model_description` adds them, declares every unit in
-UnitDefinitions, and checks that every variable has a description. Every FMU is then checked
-with ``fmpy.validation.validate_fmu``; a build with a problem fails.
+with the packages. pythonfmu writes no units, no output dependencies and no InitialUnknowns;
+:func:`finish_model_description` adds them (the dependencies each adapter declares, at
+communication points and in initialisation mode: :func:`output_dependencies`), declares every
+unit in UnitDefinitions, and checks that every variable has a description. Every FMU is then
+checked with ``fmpy.validation.validate_fmu``; a build with a problem fails.
 """
 
 from __future__ import annotations
@@ -177,17 +178,70 @@ def vendor(dest: Path, package: str) -> None:
         shutil.copyfile(src, top / src.relative_to(ROOT))
 
 
-def finish_model_description(
-    xml: bytes, units: dict[str, str], dependencies: dict[str, tuple[str, ...] | None], spec: FMUSpec
-) -> bytes:
-    """Add units, UnitDefinitions, output dependencies and InitialUnknowns; check descriptions."""
+#: What an output depends on, as its adapter declares it (fmus.guard.GuardedSlave.add_output):
+#: (the inputs at a communication point, the parameters in initialisation mode); None for all.
+Declared = tuple[tuple[str, ...] | None, tuple[str, ...] | None]
+
+
+def output_dependencies(
+    variables: list[ET.Element], declared: Mapping[str, Declared], spec: FMUSpec
+) -> dict[int, tuple[list[int] | None, list[int] | None]]:
+    """{index of each output: (its ``dependencies`` in ModelStructure/Outputs, in InitialUnknowns)}.
+
+    ``variables`` are the ScalarVariable elements in order (index 1, 2, …); the lists hold
+    indices in ascending order, as FMI 2.0 wants them; None means "every known" (the
+    attribute is left out). The knowns at a communication point are the inputs; in
+    initialisation mode they are the inputs and the variables with initial="exact" (here the
+    parameters). An output's InitialUnknowns list is its Outputs list plus the parameters it
+    declares, so the two lists are one derivation and agree on the inputs. A name that is not
+    an input (``depends_on``) or not a parameter (``set_by``) raises BuildError.
+    """
+    index = {sv.get("name", ""): i for i, sv in enumerate(variables, start=1)}
+    kind = {sv.get("name", ""): sv.get("causality", "local") for sv in variables}
+    inputs = [index[n] for n, c in kind.items() if c == "input"]
+    parameters = [index[n] for n, c in kind.items() if c == "parameter"]
+
+    def indices(names: tuple[str, ...], causality: str, output: str) -> list[int]:
+        wrong = [n for n in names if kind.get(n) != causality]
+        if wrong:
+            raise BuildError(f"{spec.name}: output {output} is declared to depend on {wrong}, "
+                             f"which are not {causality}s")
+        return [index[n] for n in names]
+
+    lists: dict[int, tuple[list[int] | None, list[int] | None]] = {}
+    for name, causality in kind.items():
+        if causality != "output":
+            continue
+        depends_on, set_by = declared.get(name, (None, None))
+        at_steps = None if depends_on is None else sorted(indices(depends_on, "input", name))
+        if at_steps is None and set_by is None:
+            lists[index[name]] = (None, None)
+            continue
+        known_inputs = inputs if at_steps is None else at_steps
+        known_parameters = parameters if set_by is None else indices(set_by, "parameter", name)
+        lists[index[name]] = (at_steps, sorted({*known_inputs, *known_parameters}))
+    return lists
+
+
+def _set_dependencies(unknown: ET.Element, depends: list[int] | None) -> None:
+    """The ``dependencies`` and ``dependenciesKind`` of one Unknown (none written for None)."""
+    if depends is not None:
+        unknown.set("dependencies", " ".join(map(str, depends)))
+        unknown.set("dependenciesKind", " ".join("dependent" for _ in depends))
+
+
+def finish_model_description(xml: bytes, units: dict[str, str], declared: Mapping[str, Declared],
+                             spec: FMUSpec) -> bytes:
+    """Add units, UnitDefinitions, the outputs' dependencies and InitialUnknowns with theirs
+    (:func:`output_dependencies`, from ``declared``: {output: (depends_on, set_by)}); check
+    the descriptions."""
     root = ET.fromstring(xml)
     variables = root.find("ModelVariables")
     assert variables is not None
     used: set[str] = set()
     outputs: list[int] = []
-    index_of = {sv.get("name"): i for i, sv in enumerate(variables.findall("ScalarVariable"), start=1)}
-    for index, sv in enumerate(variables.findall("ScalarVariable"), start=1):
+    scalars = variables.findall("ScalarVariable")
+    for index, sv in enumerate(scalars, start=1):
         name = sv.get("name", "")
         if not sv.get("description"):
             raise BuildError(f"{spec.name}: variable {name} has no description")
@@ -215,15 +269,12 @@ def finish_model_description(
     listed = [int(u.get("index", "0")) for u in structure.iter("Unknown")]
     if listed != outputs:
         raise BuildError(f"{spec.name}: ModelStructure/Outputs {listed} do not match the outputs {outputs}")
-    names = {i: n for n, i in index_of.items()}
+    lists = output_dependencies(scalars, declared, spec)
     for unknown in structure.iter("Unknown"):
-        depends = dependencies.get(names[int(unknown.get("index", "0"))])
-        if depends is not None:  # None: depends on every input (the FMI default)
-            unknown.set("dependencies", " ".join(str(index_of[d]) for d in depends))
-            unknown.set("dependenciesKind", " ".join("dependent" for _ in depends))
+        _set_dependencies(unknown, lists[int(unknown.get("index", "0"))][0])
     initial = ET.SubElement(structure, "InitialUnknowns")
-    for index in outputs:
-        ET.SubElement(initial, "Unknown", index=str(index))
+    for index in outputs:  # every output is calculated in initialisation mode (no initial="exact")
+        _set_dependencies(ET.SubElement(initial, "Unknown", index=str(index)), lists[index][1])
     ET.indent(root)
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
 
@@ -261,7 +312,9 @@ def build_one(
             )
             module = importlib.import_module(f"{package}.{spec.module}")
             probe = getattr(module, spec.name)(instance_name="build")
-            units, dependencies = probe.units, probe.dependencies
+            units = probe.units
+            declared = {name: (depends, probe.initial_dependencies.get(name))
+                        for name, depends in probe.dependencies.items()}
             unknown = sorted(set(starts) - probe.parameters)
             if unknown:
                 raise ValueError(f"no parameters {', '.join(unknown)} to give start values to")
@@ -278,7 +331,7 @@ def build_one(
             for item in src.infolist():
                 data = src.read(item)
                 if item.filename == "modelDescription.xml":
-                    data = finish_model_description(data, units, dependencies, spec)
+                    data = finish_model_description(data, units, declared, spec)
                 dst.writestr(item, data)
         problems = validate_fmu(str(partial))
         if problems:

@@ -79,6 +79,7 @@ class GuardedSlave(Fmi2Slave):
         self.parameters: set[str] = set()
         self.tunable: set[str] = set()
         self.dependencies: dict[str, tuple[str, ...] | None] = {}
+        self.initial_dependencies: dict[str, tuple[str, ...] | None] = {}
         self.time = self.start_time = 0.0
         self.initialized = False
         self.terminated = False
@@ -177,14 +178,17 @@ class GuardedSlave(Fmi2Slave):
         description: str,
         variability: Fmi2Variability = Fmi2Variability.continuous,
         depends_on: tuple[str, ...] | None = None,
+        set_by: tuple[str, ...] | None = None,
     ) -> None:
         """A Real output read through ``getter`` (after :meth:`refresh`).
 
         ``depends_on``: the inputs it depends on at the same instant (direct feedthrough);
-        () for none, None for all (written into ModelStructure by build_fmu.py).
+        () for none, None for all. ``set_by``: the parameters it depends on in initialisation
+        mode besides those inputs; None for all. build_fmu.py writes both into ModelStructure:
+        ``depends_on`` into Outputs, ``depends_on`` and ``set_by`` into InitialUnknowns.
         """
         self.units[name] = unit
-        self.dependencies[name] = depends_on
+        self._declare_dependencies(name, depends_on, set_by)
         self.register_variable(
             Real(
                 name,
@@ -201,9 +205,10 @@ class GuardedSlave(Fmi2Slave):
         getter: Callable[[], int],
         description: str,
         depends_on: tuple[str, ...] | None = None,
+        set_by: tuple[str, ...] | None = None,
     ) -> None:
-        """A discrete Integer output; ``depends_on`` as for :meth:`add_output`."""
-        self.dependencies[name] = depends_on
+        """A discrete Integer output; ``depends_on`` and ``set_by`` as for :meth:`add_output`."""
+        self._declare_dependencies(name, depends_on, set_by)
         self.register_variable(
             Integer(
                 name,
@@ -213,6 +218,13 @@ class GuardedSlave(Fmi2Slave):
                 getter=getter,
             )
         )
+
+    def _declare_dependencies(
+        self, name: str, depends_on: tuple[str, ...] | None, set_by: tuple[str, ...] | None
+    ) -> None:
+        """Record what output ``name`` depends on (see :meth:`add_output`)."""
+        self.dependencies[name] = None if depends_on is None else tuple(depends_on)
+        self.initial_dependencies[name] = None if set_by is None else tuple(set_by)
 
     # -- setting values ------------------------------------------------------
     def _set(self, name: str, value: float, check: Check | None) -> None:

@@ -262,6 +262,52 @@ def test_declared_independent_outputs_do_not_depend_on_inputs(built_fmus, name):
     assert any(after[n] != before[n] for n in dependent if n not in WALL_CLOCK)
 
 
+def declared_initial_dependencies(md) -> dict[str, set[str] | None]:
+    """{output: the knowns its InitialUnknowns entry lists} (None: every known, nothing declared)."""
+    return {u.variable.name: None if u.dependencies is None else {d.name for d in u.dependencies}
+            for u in md.initialUnknowns}
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_initial_unknowns_and_outputs_agree_on_the_inputs(built_fmus, name):
+    """One derivation: an output's InitialUnknowns dependencies hold exactly the inputs of its
+    ModelStructure/Outputs dependencies, and otherwise parameters only."""
+    md = read_model_description(str(built_fmus[name]))
+    inputs = {v.name for v in md.modelVariables if v.causality == "input"}
+    parameters = {v.name for v in md.modelVariables if v.causality == "parameter"}
+    initial = declared_initial_dependencies(md)
+    for unknown in md.outputs:
+        at_steps = inputs if unknown.dependencies is None else {d.name for d in unknown.dependencies}
+        at_start = initial[unknown.variable.name]
+        if at_start is None:
+            assert unknown.dependencies is None, unknown.variable.name
+            continue
+        assert at_start & inputs == at_steps, unknown.variable.name
+        assert at_start - inputs <= parameters, unknown.variable.name
+
+
+def test_one_derivation_gives_both_dependency_lists():
+    """cosim.fmu_build.output_dependencies: the Outputs list (inputs) and the InitialUnknowns list
+    (those inputs and the declared parameters, or all of them) of each output, 1-based indices in
+    ascending order; None where nothing is declared; a wrong name is a BuildError."""
+    from xml.etree.ElementTree import Element
+
+    from cosim.fmu_build import FMUS, BuildError, output_dependencies
+
+    names = [("p", "parameter"), ("u1", "input"), ("q", "parameter"), ("u2", "input"),
+             ("y_state", "output"), ("y_feed", "output"), ("y_all", "output"), ("y_inputs", "output")]
+    variables = [Element("ScalarVariable", name=n, causality=c) for n, c in names]
+    declared = {"y_state": ((), ("q",)), "y_feed": (("u2",), None), "y_all": (None, None),
+                "y_inputs": (None, ("p",))}
+    spec = FMUS["WMRPlant"]
+    assert output_dependencies(variables, declared, spec) == {
+        5: ([], [3]), 6: ([4], [1, 3, 4]), 7: (None, None), 8: (None, [1, 2, 4])}
+    with pytest.raises(BuildError, match=r"y_feed is declared to depend on \['p'\], which are not inputs"):
+        output_dependencies(variables, {"y_feed": (("p",), ())}, spec)
+    with pytest.raises(BuildError, match=r"y_state is declared to depend on \['u1'\], which are not param"):
+        output_dependencies(variables, {"y_state": ((), ("u1",))}, spec)
+
+
 # -- 2. direct feedthrough ------------------------------------------------------------------------------
 def python_outputs(controller: Controller, calls: Sequence[tuple[float, dict[str, float]]]):
     """The controller object's output at the last of ``calls`` (t, measurement)."""
