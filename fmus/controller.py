@@ -22,6 +22,9 @@ from plant_models.robot import STATE_NAMES, STATE_TEXT, STATE_UNITS
 from references.flat import EightReference, FlatReference
 from references.library import from_json
 
+#: The parameters that define the reference ξ_d(t): the eight's, or the JSON definition.
+REFERENCE_PARAMETERS = ("a1", "a2", "a3", "reference")
+
 
 class ControllerSlave(GuardedSlave):
     """Base of the controller FMUs: measured state in, torques and reference out.
@@ -51,8 +54,9 @@ class ControllerSlave(GuardedSlave):
         self.add_output("tau1", lambda: float(self.output.tau[0]), "N.m", "commanded torque of wheel 1")
         self.add_output("tau2", lambda: float(self.output.tau[1]), "N.m", "commanded torque of wheel 2")
         for i, (name, unit, text) in enumerate(zip(STATE_NAMES, STATE_UNITS, STATE_TEXT, strict=True)):
-            self.add_output(
-                f"{name}_d", lambda i=i: float(self.output.xi_d[i]), unit, f"reference {text}", depends_on=()
+            self.add_output(  # ξ_d(t) of (33): the reference's parameters only (u_d needs the model)
+                f"{name}_d", lambda i=i: float(self.output.xi_d[i]), unit, f"reference {text}",
+                depends_on=(), set_by=REFERENCE_PARAMETERS,
             )
         self.add_integer_output(
             "status",

@@ -48,7 +48,10 @@ class WMRPlant(GuardedSlave):
         self.add_input("w1", 0.0, "N", "disturbance force along the heading")
         self.add_input("w2", 0.0, "N.m", "disturbance torque about the vertical axis")
         for i, (name, unit, text) in enumerate(zip(STATE_NAMES, STATE_UNITS, STATE_TEXT, strict=True)):
-            self.add_output(name, lambda i=i: (self._outputs or self.outputs())[i], unit, text, depends_on=())
+            self.add_output(  # the state: ξ(0) in initialisation mode, no input at any instant
+                name, lambda i=i: (self._outputs or self.outputs())[i], unit, text,
+                depends_on=(), set_by=(f"{name}0",),
+            )
         for j in (1, 2):
             self.add_output(
                 f"tau{j}_applied",
@@ -56,6 +59,7 @@ class WMRPlant(GuardedSlave):
                 "N.m",
                 f"torque of wheel {j} after saturation",
                 depends_on=(f"tau{j}",),
+                set_by=("tau_max",),
             )
         self._robot: Robot | None = None
         self._inputs: tuple[float, ...] | None = None  # the inputs last given to the robot

@@ -268,6 +268,55 @@ def declared_initial_dependencies(md) -> dict[str, set[str] | None]:
             for u in md.initialUnknowns}
 
 
+def initial_responses(slave: Slave, base: dict[str, float], knowns: Sequence[str]) -> dict[str, set[str]]:
+    """{output: the knowns whose change, in initialisation mode, changes it} (Real knowns only)."""
+    slave.fmu.setupExperiment(startTime=0.0)
+    slave.fmu.enterInitializationMode()
+    slave.set(base)
+    before = slave.outputs()
+    moved: dict[str, set[str]] = {name: set() for name in before}
+    for known in knowns:
+        value = base[known]  # an input 0.5 lower, a (positive) parameter 25 % and 0.3 higher
+        slave.set({known: value - 0.5 if slave.variables[known].causality == "input" else value * 1.25 + 0.3})
+        after = slave.outputs()
+        for name in moved:
+            if name not in WALL_CLOCK and not np.array_equal(after[name], before[name], equal_nan=True):
+                moved[name].add(known)
+        slave.set({known: value})
+    slave.fmu.exitInitializationMode()
+    return moved
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_initial_unknowns_declare_what_initialisation_depends_on(built_fmus, name):
+    """Every known (input or Real parameter) whose change moves an output in initialisation mode is
+    in that output's InitialUnknowns dependencies, and the robot's state depends on its ξ(0)
+    alone: no torque, so a master sees no algebraic loop robot → controller → robot at start."""
+    md = read_model_description(str(built_fmus[name]))
+    declared = declared_initial_dependencies(md)
+    reals = [v for v in md.modelVariables if v.type == "Real" and v.causality in ("input", "parameter")]
+    if name == "WMRPlant":
+        # both torques beyond tau_max = 4 but back within it 0.5 lower: tau_j and tau_max both tell
+        base = {**plant_parameters(paper()), "tau1": 4.2, "tau2": 4.3, "w1": 3.0, "w2": -2.0}
+    else:
+        base = {**controller_parameters(scenario_for(name), [v.name for v in reals]), **measurement(1)}
+    knowns = [v.name for v in reals if v.name in base]
+    assert len(knowns) == len(reals), sorted({v.name for v in reals} - set(knowns))
+    with Slave(built_fmus[name], "init") as s:
+        moved = initial_responses(s, base, knowns)
+    for output, moving in moved.items():
+        listed = declared[output]
+        assert listed is None or moving <= listed, f"{output} moved with undeclared {moving - listed}"
+    if name == "WMRPlant":  # what it declares is exactly what moves it
+        assert {o: declared[o] for o in moved} == moved == {
+            **{s_: {f"{s_}0"} for s_ in STATE}, "tau1_applied": {"tau1", "tau_max"},
+            "tau2_applied": {"tau2", "tau_max"}}
+    else:
+        # ξ_d(0) of the eight: x_d = 0 whatever a1; v_d needs a1, a2, a3 (the reference alone)
+        assert set().union(*(moved[f"{s_}_d"] for s_ in STATE)) == moved["v_d"] == {"a1", "a2", "a3"}
+        assert {"x", "y", "phi", "v", "omega"} <= moved["tau1"] and declared["tau1"] is None
+
+
 @pytest.mark.parametrize("name", NAMES)
 def test_initial_unknowns_and_outputs_agree_on_the_inputs(built_fmus, name):
     """One derivation: an output's InitialUnknowns dependencies hold exactly the inputs of its

@@ -63,6 +63,7 @@ class SignalSource(GuardedSlave):
             "events(sum of the signals) at the communication point, in the unit of the input it drives",
             variability=Fmi2Variability.discrete,
             depends_on=(),
+            set_by=("signals", "events"),
         )
         self.value = 0.0
         self._origin, self._steps, self._h = 0.0, 0, 0.0
