@@ -2,7 +2,8 @@
 
 Run from the repository's root: ``python docs/rooms.py`` (matplotlib only). The layers are
 those of ``ALLOWED`` in ``tests/test_layout.py``: a room may import every room drawn below it
-and none beside or above it; that test, not this picture, is what enforces the rule.
+and none beside or above it; that test, not this picture, is what enforces the rule, and the
+script refuses to draw a picture that disagrees with it.
 """
 
 from __future__ import annotations
@@ -43,6 +44,33 @@ COSIM_COLOUR = "#dcefd9"
 WIDTH, HEIGHT, GAP = 10.0, 0.82, 0.28  # figure units: a layer's width, a box's height, between layers
 
 
+def room_name(label: str) -> str:
+    """The name ``tests/test_layout.py`` gives the room drawn as ``label``."""
+    if label.startswith("cosim/ "):
+        return "cosim.<top>"
+    return label.removesuffix(".py").rstrip("/").replace("/", ".")
+
+
+def check_against_layout_test() -> None:
+    """Fail unless every room may import exactly the rooms drawn below it, as ``ALLOWED`` says."""
+    import sys
+
+    root = Path(__file__).resolve().parent.parent
+    sys.path.insert(0, str(root / "tests"))
+    from test_layout import ALLOWED
+
+    below: set[str] = set()
+    for layer in LAYERS:
+        names = [room_name(room) for room, _, _ in layer]
+        for name in names:
+            if ALLOWED[name] != below:
+                raise SystemExit(f"docs/rooms.py: {name} may import {sorted(ALLOWED[name])} by "
+                                 f"tests/test_layout.py, the picture says {sorted(below)}")
+        below |= set(names)
+    if below != set(ALLOWED):
+        raise SystemExit(f"docs/rooms.py: rooms not drawn: {sorted(set(ALLOWED) - below)}")
+
+
 def draw(out: Path) -> None:
     fig, ax = plt.subplots(figsize=(9.0, 8.6))
     y = 0.0
@@ -78,4 +106,5 @@ def draw(out: Path) -> None:
 
 
 if __name__ == "__main__":
+    check_against_layout_test()
     draw(Path(__file__).resolve().parent / "rooms.png")
