@@ -182,51 +182,93 @@ def test_eight_reference_equal_python(lib, a: tuple[float, float, float]) -> Non
 
 
 # -- (c) Algorithm 1 ------------------------------------------------------------------------------------
-def _compare(lib, scenario: str) -> tuple[float, list[tuple]]:
-    rows = binding.python_run(SCENARIOS / f"{scenario}.toml", _core(lib))
-    worst = 0.0
-    for t, _, a, b in rows:
+def _compare(lib, scenario: str) -> tuple[float, float, list[tuple]]:
+    """Same status, solves, ξ_d at every point; γ, ε, the Lyapunov ratio close. Returns the largest
+    torque difference before and from the first instant where Python's solves went to Clarabel."""
+    core = _core(lib)
+    rows = binding.python_run(SCENARIOS / f"{scenario}.toml", core)
+    before = after = 0.0
+    handed_over = False
+    for t, _, a, b, clarabel in rows:
         assert a.status == b.status, f"{scenario} t = {t:g}: status {a.status} (Python) vs {b.status} (C)"
         assert a.solves == b.solves, f"{scenario} t = {t:g}: {a.solves} solves (Python) vs {b.solves} (C)"
         assert np.array_equal(a.xi_d, b.xi_d)
-        worst = max(worst, float(np.abs(a.tau - b.tau).max()))
-        if np.isfinite(a.gamma):
-            assert b.gamma == pytest.approx(a.gamma, rel=1e-6)
-        assert b.eps == pytest.approx(a.eps, rel=1e-6, abs=1e-12)
-        assert (
-            math.isnan(a.lyapunov_ratio) and math.isnan(b.lyapunov_ratio)
-        ) or b.lyapunov_ratio == pytest.approx(a.lyapunov_ratio, rel=1e-6, abs=1e-9)
-    return worst, rows
+        handed_over |= clarabel
+        d = float(np.abs(a.tau - b.tau).max())
+        if handed_over:
+            after = max(after, d)
+        else:
+            before = max(before, d)
+            if np.isfinite(a.gamma):
+                assert b.gamma == pytest.approx(a.gamma, rel=1e-6)
+            assert b.eps == pytest.approx(a.eps, rel=1e-6, abs=1e-12)
+            assert (math.isnan(a.lyapunov_ratio) and math.isnan(b.lyapunov_ratio)) or (
+                b.lyapunov_ratio == pytest.approx(a.lyapunov_ratio, rel=1e-6, abs=1e-9)
+            )
+    rows_verdicts = core.verdicts()
+    return before, after, [*rows, rows_verdicts]
+
+
+@pytest.fixture(scope="module")
+def paper_rows(lib) -> list[tuple]:
+    return binding.python_run(SCENARIOS / "paper_fig4.toml", _core(lib))
 
 
 def test_paper_run_equal_python(lib) -> None:
-    worst, rows = _compare(lib, "paper_fig4")
+    before, after, rows = _compare(lib, "paper_fig4")
+    verdicts = rows.pop()
     assert len(rows) == 251
-    assert any(a.status & 1 for _, _, a, _ in rows), "the paper's run relaxes ε somewhere"
-    assert worst <= TAU_BOUND["paper_fig4"], worst
+    assert any(r[2].status & 1 for r in rows), "the paper's run relaxes ε somewhere"
+    assert not any(r[4] for r in rows) and after == 0.0  # sdp_ipm solves every instance in Python too
+    assert verdicts["optimal"] == sum(r[2].solves for r in rows)
+    assert before <= TAU_BOUND["paper_fig4"], before
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["fault_half_torque", "fault_heavy_robot", "step_disturbance"])
 def test_fault_runs_equal_python(lib, scenario: str) -> None:
-    worst, rows = _compare(lib, scenario)
-    bits = {a.status for _, _, a, _ in rows}
+    before, after, rows = _compare(lib, scenario)
+    verdicts = rows.pop()
+    bits = {r[2].status for r in rows}
     assert any(s & 1 for s in bits) or any(s & 32 for s in bits), "relaxation or restart occurs"
-    assert worst <= TAU_BOUND[scenario], worst
+    assert max(before, after) <= TAU_BOUND[scenario], (before, after)
+    if scenario == "step_disturbance":  # (12e) infeasible at 11 instants: restarts, decided in C by a
+        # verified certificate where Python's Clarabel says PrimalInfeasible (twice per instant)
+        assert sum(bool(s & 32) for s in (r[2].status for r in rows)) == 11
+        assert verdicts["infeasible"] == 22 and verdicts["checked_iterate"] == 0
+
+
+#: Where Python hands an instance that sdp_ipm does not solve to Clarabel (measured: 28 instants
+#: of fault_disturbance_2x, 55 of fault_disturbance_5x, all of them (31) with (12e) and r at its
+#: relaxed bound, sdp_ipm stopping with a numerical failure or at its iteration limit), the core
+#: takes sdp_ipm's second run or its last iterate that passes the check (mh_solve): a point as
+#: valid as Clarabel's, but another one of the near-optimal set, whose gain differs. Measured
+#: |Δτ| from the first such instant on: 6.9e-6 N·m (2x), 3.8e-4 N·m (5x); before it ≤ 4.6e-10.
+HANDOVER_BOUND = {"fault_disturbance_2x": (1e-8, 1e-5), "fault_disturbance_5x": (1e-8, 5e-4)}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", sorted(HANDOVER_BOUND))
+def test_runs_with_clarabel_handover_same_decisions(lib, scenario: str) -> None:
+    before, after, rows = _compare(lib, scenario)
+    verdicts = rows.pop()
+    assert any(r[4] for r in rows) and verdicts["checked_iterate"] > 0
+    bound_before, bound_after = HANDOVER_BOUND[scenario]
+    assert before <= bound_before and after <= bound_after, (before, after)
 
 
 # -- state, sanitiser, bad parameters ----------------------------------------------------------------------
-def test_state_round_trip_continues_bitwise(lib) -> None:
-    rows = binding.python_run(SCENARIOS / "paper_fig4.toml")
+def test_state_round_trip_continues_bitwise(lib, paper_rows) -> None:
+    rows = paper_rows
     core = _core(lib)
-    for t, xi, _, _ in rows[:100]:
+    for t, xi, *_ in rows[:100]:
         core.evaluate(t, xi)
     state = core.get_state()
-    first = [core.evaluate(t, xi) for t, xi, _, _ in rows[100:160]]
+    first = [core.evaluate(t, xi) for t, xi, *_ in rows[100:160]]
     other = _core(lib)
     other.evaluate(rows[0][0], rows[0][1])  # another history, then the saved state
     other.set_state(state)
-    again = [other.evaluate(t, xi) for t, xi, _, _ in rows[100:160]]
+    again = [other.evaluate(t, xi) for t, xi, *_ in rows[100:160]]
     for a, b in zip(first, again, strict=True):
         assert np.array_equal(a.tau, b.tau) and a.status == b.status and a.gamma == b.gamma
     assert np.array_equal(other.get_state(), core.get_state())
@@ -237,7 +279,7 @@ def test_state_round_trip_continues_bitwise(lib) -> None:
 
 
 @pytest.mark.slow
-def test_sanitiser_build_paper_run(tmp_path: Path) -> None:
+def test_sanitiser_build_paper_run(tmp_path: Path, paper_rows) -> None:
     if shutil.which("cc") is None:
         pytest.skip("no C compiler")
     probe = subprocess.run(
@@ -250,7 +292,7 @@ def test_sanitiser_build_paper_run(tmp_path: Path) -> None:
     if probe.returncode != 0:
         pytest.skip("the compiler has no AddressSanitizer/UBSan")
     traj = tmp_path / "paper_fig4.txt"
-    binding.write_trajectory(SCENARIOS / "paper_fig4.toml", traj)
+    traj.write_text("".join(" ".join(f"{v:.17g}" for v in (t, *xi)) + "\n" for t, xi, *_ in paper_rows))
     proc = subprocess.run(
         ["sh", str(REPO / "fmus/native/sanitize_core.sh"), str(traj)],
         capture_output=True,

@@ -152,6 +152,8 @@ def load(path: Path) -> ctypes.CDLL:
         _I,
         _I,
     ]
+    lib.mh_solver_verdicts.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_long)]
+    lib.mh_solver_verdicts.restype = None
     lib.mh_check_point.argtypes = [
         ctypes.c_void_p,
         _D,
@@ -339,7 +341,8 @@ class NativeCore:
 def python_run(scenario: str | Path, native: NativeCore | None = None) -> list[tuple]:
     """The scenario run by the Python engine with MovingHorizonHinf, the native core (if given)
     fed the same measurement at every communication point: [(t, ξ (5,), Python's output,
-    the core's output or None)], one per point. The closed loop is Python's."""
+    the core's output or None, whether Python's solves at t went to Clarabel)], one per
+    point. The closed loop is Python's."""
     from cosim.engine import LoopObjects, build_objects, run_python
     from cosim.scenario.format import load_scenario
 
@@ -355,9 +358,11 @@ def python_run(scenario: str | Path, native: NativeCore | None = None) -> list[t
                 native.reset()
 
         def evaluate(self, t: float, xi: np.ndarray) -> ControllerOutput:
+            n = len(py.records)
             a = py.evaluate(t, xi)
             b = None if native is None else native.evaluate(t, xi)
-            rows.append((t, np.array(xi, dtype=float), a, b))
+            clarabel = any(s.solver == "clarabel" for r in py.records[n:] for s in r.solutions)
+            rows.append((t, np.array(xi, dtype=float), a, b, clarabel))
             return a
 
     run_python(sc, objects=LoopObjects(objects.reference, Tee(), objects.robot))
@@ -368,5 +373,18 @@ def write_trajectory(scenario: str | Path, path: str | Path) -> None:
     """The measured trajectory of a Python run as lines "t x y phi v omega" (%.17g)."""
     rows = python_run(scenario)
     with open(path, "w", encoding="ascii") as f:
-        for t, xi, _, _ in rows:
+        for t, xi, *_ in rows:
             f.write(" ".join(f"{v:.17g}" for v in (t, *xi)) + "\n")
+
+
+def _verdicts(self: NativeCore) -> dict[str, int]:
+    """How the core's solves ended since it was made: optimum, checked last iterate, certified
+    infeasible, no point (mh_solver_verdicts)."""
+    counts = (ctypes.c_long * 4)()
+    self.lib.mh_solver_verdicts(self.handle, counts)
+    return dict(
+        zip(("optimal", "checked_iterate", "infeasible", "none"), (int(x) for x in counts), strict=True)
+    )
+
+
+NativeCore.verdicts = _verdicts  # type: ignore[attr-defined]

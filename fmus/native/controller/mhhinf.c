@@ -76,6 +76,9 @@ struct mh_controller {
     int has_P, sample_status;
     /* per-call counters */
     int solves, iterations;
+    /* how the solves since mh_create ended: optimal, checked last iterate, certified
+     * infeasible, no point (mh_solver_verdicts) */
+    long verdicts[4];
     /* scratch of one solve */
     double values[LMI_MAX_NNZ], h[LMI_MAX_M], s[LMI_MAX_M], zd[LMI_MAX_M], info[6];
 };
@@ -294,6 +297,8 @@ static void mh_sym_eig(const double *all, int off, int n, double *w) {
 /* The number of violated inequalities of (31) at sol (0: valid). */
 static int mh_check(const mh_controller *c, const mh_data *d, const mh_solution *sol) {
     if (!sol->ok) return 1;
+    for (int i = 0; i < LMI_N_Z; i++)
+        if (!isfinite(sol->z[i])) return 1;
     double X[LMI_CHECK_X], Y[LMI_CHECK_Y], M[LMI_CHECK_SIZE], w[12];
     memcpy(X, sol->z, sizeof(double) * LMI_N_Z);
     for (int i = 0; i < 5; i++) X[LMI_N_Z + i] = d->x_e[i];
@@ -354,24 +359,118 @@ static void mh_ipm(mh_controller *c, const mh_data *d, const double *settings, m
     for (int i = 0; i < def->n && sol->ok; i++)
         if (!isfinite(sol->z[i])) sol->ok = 0;
     if (sol->ok) mh_unpack(sol);
-    else sol->g = sol->r = NAN;
 }
 
-/* HinfLMI.solve: one solve of (31) (d->has_rmax) or of the least-r problem. Where sdp_ipm does
- * not reach the optimum with its settings, it is run again with a larger iteration limit
- * and regularisation (the native stand-in for Python's hand-over to Clarabel). */
-static void mh_solve(mh_controller *c, const mh_data *d, mh_solution *sol) {
-    mh_ipm(c, d, lmi_ipm_settings, sol);
+/* The settings of the second run of sdp_ipm (see mh_solve): Clarabel's static regularisation
+ * (CLARABEL_SETTINGS) and a larger iteration limit; the tolerances of the first run. */
+static const double mh_ipm_retry[6] = {1e-9, 1e-9, 1e-9, 200.0, 0.99, 1e-7};
+
+/* A certificate of primal infeasibility from sdp_ipm's last dual iterate z (in c->zd): with
+ * y = z / (−hᵀz), y ∈ K (every block's least eigenvalue ≥ −1e-9·max(1, ‖y‖)) and
+ * ‖Gᵀy + 0‖∞ ≤ 1e-7·max(1, ‖G‖∞): then no z with G z + s = h, s ∈ K exists up to these
+ * tolerances (Farkas: yᵀ(h − G z) = −1 − (Gᵀy)ᵀz < 0 for s = h − G z ∈ K is impossible,
+ * since yᵀs ≥ 0). 1 if verified. */
+static int mh_infeasible(const mh_controller *c, const mh_form *f) {
+    const lmi_form_def *def = f->def;
+    double hz = 0.0, ynorm = 0.0, gnorm = 0.0;
+    for (int i = 0; i < def->m; i++) hz += c->h[i] * c->zd[i];
+    if (!(hz < 0.0) || !isfinite(hz)) return 0;
+    for (int i = 0; i < def->m; i++) ynorm = fmax(ynorm, fabs(c->zd[i] / -hz));
+    for (int j = 0; j < def->n; j++) {
+        double acc = 0.0;
+        for (int e = def->colptr[j]; e < def->colptr[j + 1]; e++) {
+            acc += c->values[e] * (c->zd[def->rowidx[e]] / -hz);
+            gnorm = fmax(gnorm, fabs(c->values[e]));
+        }
+        if (!(fabs(acc) <= 1e-7 * fmax(1.0, gnorm))) return 0;
+    }
+    for (int b = 0, off = 0; b < def->nblocks; b++) {
+        int n = def->sizes[b];
+        double M[MAX_N * MAX_N], w[MAX_N];
+        for (int j = 0, k = 0; j < n; j++)
+            for (int i = 0; i <= j; i++, k++) {
+                double v = c->zd[off + k] / -hz;
+                M[i * n + j] = M[j * n + i] = (i == j) ? v : v / sqrt(2.0);
+            }
+        mh_jacobi_eig(n, M, w);
+        for (int i = 0; i < n; i++)
+            if (!(w[i] >= -1e-9 * fmax(1.0, ynorm))) return 0;
+        off += n * (n + 1) / 2;
+    }
+    return 1;
+}
+
+static double mh_objective(const mh_controller *c, const mh_data *d, const double *z) {
+    const double *cost = c->forms[2 * d->has_diss + d->has_rmax].c;
+    double acc = 0.0;
+    for (int i = 0; i < LMI_N_VARS; i++) acc += cost[i] * z[i];
+    return acc;
+}
+
+/* HinfLMI.solve (and solve_valid's second solve) without Clarabel: one solve of (31)
+ * (d->has_rmax) or of the least-r problem, deciding by itself:
+ *   1. sdp_ipm with fmu_controller.ipm.IPMSettings: an optimum is taken (for (31) only if it
+ *      passes the check, as solve_valid requires);
+ *   2. sdp_ipm's verdict "likely infeasible" stands if its dual iterate is a verified
+ *      certificate (mh_infeasible): no point;
+ *   3. otherwise sdp_ipm again with mh_ipm_retry: an optimum that passes the check is taken;
+ *   4. otherwise the last iterate of 1 or 3 that passes the check of every inequality of the
+ *      problem (the lower cost of the two), as Python uses a point Clarabel calls inaccurate
+ *      if it passes the check; none: no point (infeasible and failed alike, as in _solve).
+ * A point is never taken unchecked, but for the optimum of the least-r problem at 1 and 3,
+ * whose r only sets ε (Python does not check it either). Counts one solve, or two where 1
+ * gave an optimum that failed the check (Python then solves again with Clarabel). Returns 1 if
+ * sol holds the point to use, 0 if none. */
+static int mh_solve(mh_controller *c, const mh_data *d, mh_solution *sol) {
+    const mh_form *f = &c->forms[2 * d->has_diss + d->has_rmax];
+    mh_solution last;
+    int have_last = 0;
     c->solves++;
+    mh_ipm(c, d, lmi_ipm_settings, sol);
     c->iterations += sol->iterations;
-}
-
-/* HinfLMI.solve_valid: the point that passes the check, or none (0/1 in *valid). */
-static int mh_solve_valid(mh_controller *c, const mh_data *d, mh_solution *sol) {
-    mh_solve(c, d, sol);
-    if (sol->ok && mh_check(c, d, sol) == 0) return 1;
+    if (sol->ok) {
+        if (!d->has_rmax || mh_check(c, d, sol) == 0) {
+            c->verdicts[0]++;
+            return 1;
+        }
+        c->solves++; /* Python hands a point that fails the check to Clarabel: a second solve */
+    } else if (sol->code == IPM_INFEASIBLE && mh_infeasible(c, f)) {
+        c->verdicts[2]++;
+        return 0;
+    } else {
+        mh_unpack(sol);
+        sol->ok = 1;
+        if (mh_check(c, d, sol) == 0) {
+            last = *sol;
+            have_last = 1;
+        }
+    }
+    mh_ipm(c, d, mh_ipm_retry, sol);
+    c->iterations += sol->iterations;
+    if (sol->ok && mh_check(c, d, sol) == 0) {
+        c->verdicts[0]++;
+        return 1;
+    }
+    if (!sol->ok) {
+        mh_unpack(sol);
+        sol->ok = 1;
+        if (mh_check(c, d, sol) == 0 && (!have_last || mh_objective(c, d, sol->z) < mh_objective(c, d, last.z))) {
+            last = *sol;
+            have_last = 1;
+        }
+    }
+    if (have_last) {
+        *sol = last;
+        c->verdicts[1]++;
+        return 1;
+    }
+    sol->ok = 0;
+    c->verdicts[3]++;
     return 0;
 }
+
+/* HinfLMI.solve_valid: 1 with the point that passes the check in sol, 0 if none. */
+static int mh_solve_valid(mh_controller *c, const mh_data *d, mh_solution *sol) { return mh_solve(c, d, sol); }
 
 /* MovingHorizonHinf._solve: returns 1 with the accepted point in *acc and ε, 0 without. */
 static int mh_solve_instant(mh_controller *c, mh_data *d, int least_first, mh_solution *acc, double *eps) {
@@ -381,9 +480,8 @@ static int mh_solve_instant(mh_controller *c, mh_data *d, int least_first, mh_so
     *eps = 0.0;
     if (least_first) {
         d->has_rmax = 0;
-        mh_solve(c, d, &least);
         have_least = 1;
-        if (!least.ok) return 0;
+        if (!mh_solve(c, d, &least)) return 0;
     }
     if (!have_least || least.r <= r_c) {
         d->has_rmax = 1;
@@ -392,8 +490,7 @@ static int mh_solve_instant(mh_controller *c, mh_data *d, int least_first, mh_so
     }
     if (!have_least) {
         d->has_rmax = 0;
-        mh_solve(c, d, &least);
-        if (!least.ok) return 0;
+        if (!mh_solve(c, d, &least)) return 0;
     }
     double e = least.r * (1.0 + c->cfg.eps_margin) / r_c - 1.0;
     *eps = fmax(c->cfg.eps_margin, e);
@@ -816,3 +913,5 @@ int mh_check_point(const mh_controller *c, const double A[25], const double x_e[
     mh_unpack(&sol);
     return mh_check(c, &d, &sol);
 }
+
+void mh_solver_verdicts(const mh_controller *c, long counts[4]) { memcpy(counts, c->verdicts, sizeof c->verdicts); }

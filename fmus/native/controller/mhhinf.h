@@ -94,6 +94,11 @@ int mh_conic_data_of(mh_controller *c, int form, const double A[25], const doubl
 int mh_check_point(const mh_controller *c, const double A[25], const double x_e[5], const double u_max[2],
                    int has_rmax, double r_max, int has_diss, double dissipation, const double z[27]);
 
+/* How the solves of this controller since mh_create ended: [0] an optimum of sdp_ipm,
+ * [1] a last iterate that passed the check (no certified optimum), [2] a verified certificate
+ * of infeasibility, [3] no point. */
+void mh_solver_verdicts(const mh_controller *c, long counts[4]);
+
 #ifdef __cplusplus
 }
 #endif
