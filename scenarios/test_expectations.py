@@ -22,6 +22,7 @@ HERE = Path(__file__).resolve().parent
 SCENARIOS = sorted(HERE.glob("*.toml"))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
 def test_scenario_meets_its_expectations(path: Path, tmp_path: Path) -> None:
     scenario = load_scenario(path)

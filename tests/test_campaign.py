@@ -163,6 +163,7 @@ def test_shipped_campaigns_are_valid_and_the_robustness_one_has_200_cases():
 
 
 # -- running ----------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_results_do_not_depend_on_the_number_of_workers_and_reruns_skip_done_cases(tmp_path, built_fmus):  # noqa: F811
     fmu_dir = built_fmus["WMRPlant"].parent
     campaign = load_campaign(write(tmp_path, SHORT))
@@ -265,6 +266,7 @@ def test_sweep_refuses_bad_input_with_status_2_and_writes_nothing(tmp_path, caps
     assert exit_.value.code == 2
 
 
+@pytest.mark.slow
 def test_sweep_on_a_dask_cluster_writes_the_same_cases_table_and_summary(tmp_path, capsys):
     distributed = pytest.importorskip("distributed")
     campaign = write(tmp_path, SHORT.replace('"controller.r_c" = [0.5, 2.0]', '"controller.r_c" = [2.0]'))

@@ -91,6 +91,7 @@ def test_without_the_guard_on_the_reference_the_error_is_sub_millimetre() -> Non
     assert errors.max() < 5e-4
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["A", "B", "C"])
 @pytest.mark.parametrize("disturbed", [False, True])
 def test_converges_from_the_paper_initial_error(name: str, disturbed: bool) -> None:

@@ -28,6 +28,7 @@ def columns(scenario_file: Path, fmu_dir: Path | None) -> dict[str, np.ndarray]:
     return recorder.columns()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario_file", sorted(SCENARIOS.glob("*.toml")), ids=lambda p: p.stem)
 def test_fmu_engine_equals_python_engine(scenario_file: Path, built_fmus: dict[str, Path]) -> None:  # noqa: F811
     fmu_dir = next(iter(built_fmus.values())).parent

@@ -226,6 +226,7 @@ def test_direct_form_and_cvxpy_form_have_the_same_optimum(lmi: HinfLMI, cvx_lmi:
     assert active.r <= cases[3].dissipation + 1e-9 and active.r > free.r  # the row binds r
 
 
+@pytest.mark.slow
 def test_direct_and_cvxpy_forms_give_the_same_closed_loop() -> None:
     """Results within a stated tolerance when the formulation changes: the optimal Q is not
     unique (the cost sees Q only through x_eᵀQ⁻¹x_e), and where ε > 0 the gain is very

@@ -99,6 +99,7 @@ def test_the_robot_gets_one_get_per_base_step_and_a_set_when_an_input_changes(bu
     assert controller["get"] == initial + points  # the torques for the robot and the rest, at once
 
 
+@pytest.mark.slow
 def test_a_dfl_run_loads_neither_the_solver_nor_matplotlib(tmp_path: Path) -> None:
     """Loading a DFL scenario and running it through the FMUs without figures imports no cvxpy,
     scipy or matplotlib into the master's process (the FMU's own modules included)."""

@@ -79,6 +79,7 @@ def test_state_and_input_match_finite_differences(name: str) -> None:
     assert np.allclose(d_xi[:, 4], ROBOT.beta2 * (s0.u_d[:, 0] - s0.u_d[:, 1]), atol=1e-5)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", KINDS)
 def test_open_loop_u_d_reproduces_xi_d(name: str) -> None:
     """u_d(t) fed to the model (1) from ξ_d(0) stays on ξ_d (across the joins of the pieces)."""
@@ -273,6 +274,7 @@ def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
     )
 
 
+@pytest.mark.slow
 def test_reference_command_prints_the_check_and_draws_it(tmp_path: Path) -> None:
     done = _cli(
         "reference",

@@ -165,6 +165,7 @@ def fmpy_run(scenario: Scenario, fmu_dir: Path) -> dict[str, np.ndarray]:
     return recorder.columns()
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(why_unavailable() is not None, reason=why_unavailable() or "")
 def test_paper_scenario_in_ecos_follows_the_fmpy_master(fmu_dir: Path, tmp_path: Path) -> None:
     scenario = load_scenario(SCENARIOS / "paper_fig4.toml")

@@ -66,6 +66,7 @@ def variant(example: Path, name: str, old: str, new: str) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_the_example_runs_and_is_the_users_robot(example: Path, fmu_dir: Path, tmp_path: Path) -> None:
     out = tmp_path / "run"
     args = ["run", str(example), "--out", str(out), "--fmu-dir", str(fmu_dir), "--no-figures", "--quiet"]
