@@ -18,6 +18,8 @@ import time
 from collections.abc import Callable, Collection, Sequence
 from pathlib import Path
 
+import numpy as np
+
 from cosim.engine import ReferenceColumns, RunStatistics, initial_state, make_reference
 from cosim.master.execution import Connection, Execution, Member
 from cosim.master.slave import Slave
@@ -42,7 +44,7 @@ def plant_fmu(scenario: Scenario, fmu_dir: Path) -> Path:
 
 
 def plant_parameters(
-    scenario: Scenario, xi0: Sequence[float], names: Collection[str] | None = None
+    scenario: Scenario, xi0: Sequence[float] | np.ndarray, names: Collection[str] | None = None
 ) -> dict[str, float]:
     """The robot FMU's parameters for the scenario's robot and initial state ξ(0): WMRPlant's;
     for a user's robot FMU (``[plant] fmu``, whose parameters are ``names``) those of them it

@@ -37,6 +37,7 @@ import ctypes
 import math
 import time
 from dataclasses import dataclass
+from typing import cast
 
 import clarabel
 import numpy as np
@@ -403,9 +404,11 @@ class _ConicForm:
     def _stack(self, data: LMIData, z: np.ndarray) -> np.ndarray:
         """s(z), (m,): the scalar rows, then the PSD blocks."""
         r = float(z[IDX_R])
-        rows = [data.r_max - r] if self.bounded else []  # r ≤ r_c (1 + ε)
+        rows = []
+        if self.bounded:  # this form is made for data with r_max (and, with 12e, a dissipation)
+            rows.append(cast(float, data.r_max) - r)  # r ≤ r_c (1 + ε)
         if self.with_12e:
-            rows.append(data.dissipation - r)  # (12e), given (31a)
+            rows.append(cast(float, data.dissipation) - r)  # (12e), given (31a)
         return np.concatenate([np.array(rows, dtype=float), self.lmi.form.psd_stack(self.lmi, data, z)])
 
     def values(self, A: np.ndarray) -> np.ndarray:
@@ -562,6 +565,8 @@ class HinfLMI:
 
     def lmi_matrices(self, data: LMIData, sol: LMISolution) -> dict[str, np.ndarray]:
         """The numerical matrices of every inequality of (31) at a solution (for the check)."""
+        if sol.Q is None or sol.Y is None:
+            raise ValueError(f"no matrices of (31) without a solution (status {sol.status!r})")
         return lmi_matrices(self.model, self.r_c, data, sol.Q, sol.Y, sol.g, sol.r)
 
     def check_solution(self, data: LMIData, sol: LMISolution) -> list[str]:
@@ -570,7 +575,7 @@ class HinfLMI:
         (12b) must have all eigenvalues < 0 and Q all > 0 (strict); the others
         ≥ −check_tol·(1 + ‖M‖); r ≤ r_max + check_tol.
         """
-        if not sol.ok:
+        if not sol.ok or sol.Q is None:
             return ["no solution"]
         bad = []
         mats = self.lmi_matrices(data, sol)

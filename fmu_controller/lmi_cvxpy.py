@@ -94,17 +94,18 @@ class CvxpyHinfLMI(HinfLMI):
         assert problem.is_dpp()
         return problem
 
-    def solve(self, data: LMIData) -> LMISolution:
-        """Solve (31) (``data.r_max`` given) or the least-r problem (``r_max`` None)."""
+    def solve(self, data: LMIData, native: bool = True) -> LMISolution:
+        """Solve (31) (``data.r_max`` given) or the least-r problem (``r_max`` None), by
+        Clarabel through cvxpy whatever ``native`` says (HinfLMI.solve's signature)."""
         with_12e = data.dissipation is not None
         bounded = data.r_max is not None
         problem = self._problems[(with_12e, bounded)]
         self.A.value = np.asarray(data.A, dtype=float)
         self.x_e.value = np.asarray(data.x_e, dtype=float)
         self.u2_rc.value = np.asarray(data.u_max, dtype=float) ** 2 / self.r_c
-        if with_12e:
+        if data.dissipation is not None:
             self.dissipation.value = float(data.dissipation)
-        if bounded:
+        if data.r_max is not None:
             self.r_max.value = float(data.r_max)
         start = time.perf_counter()
         try:
@@ -133,6 +134,6 @@ class CvxpyHinfLMI(HinfLMI):
             return LMISolution(status, None, None, np.nan, np.nan, iterations, elapsed, text)
         Q = np.array(self.Q.value)
         return LMISolution(
-            status, (Q + Q.T) / 2, np.array(self.Y.value), float(self.g.value), float(self.r.value),
+            status, (Q + Q.T) / 2, np.array(self.Y.value), float(self.g.value), float(self.r.value),  # type: ignore[arg-type]
             iterations, elapsed, text,
         )

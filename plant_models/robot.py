@@ -128,7 +128,9 @@ class Robot:
     ``tau_applied`` is the saturated torque, a direct function of the commanded one.
     """
 
-    def __init__(self, params: RobotParameters, xi0: Sequence[float], integration_step: float = 1e-3) -> None:
+    def __init__(
+        self, params: RobotParameters, xi0: Sequence[float] | np.ndarray, integration_step: float = 1e-3
+    ) -> None:
         if not (math.isfinite(integration_step) and integration_step > 0):
             raise ValueError(f"integration_step must be positive and finite [s], got {integration_step!r}")
         xi0_arr = np.asarray(xi0, dtype=float)
@@ -168,6 +170,6 @@ class Robot:
             _clip(float(tau[0]), p.tau_max), _clip(float(tau[1]), p.tau_max), float(w[0]), float(w[1]), p
         )
         n, h = _substeps(duration, self.integration_step)
-        state = _rk4_floats(tuple(self.xi.tolist()), *accel, n, h)  # type: ignore[arg-type]
+        state = _rk4_floats(tuple(self.xi.tolist()), *accel, n, h)
         self.xi = np.array(state)
         self.time += duration

@@ -72,8 +72,8 @@ class FlatReference(ABC):
 
     def __init__(self, robot: RobotParameters) -> None:
         self.robot = robot
-        self._grid_t = np.zeros(0)
-        self._grid_phi = np.zeros(0)
+        self._grid_t: np.ndarray = np.zeros(0)  # (n,) [s]
+        self._grid_phi: np.ndarray = np.zeros(0)  # (n,) unwrapped φ_d on the grid [rad]
 
     @abstractmethod
     def flat_outputs(self, t: np.ndarray) -> FlatOutputs:

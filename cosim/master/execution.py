@@ -25,6 +25,7 @@ import operator
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 from cosim.master.slave import FMIError, Slave
 
@@ -51,7 +52,7 @@ class Member:
 
     slave: Slave
     every: int
-    parameters: dict[str, float] = field(default_factory=dict)
+    parameters: Mapping[str, float | str] = field(default_factory=dict)  # String parameters too
     time_in_calls: float = 0.0
 
 
@@ -402,8 +403,9 @@ class Execution:
         bitwise test. NaN is not equal to itself, so it is always set, as there.
         """
         values = self.values
+        source: Any = got  # indexed by position or by (instance, output) key, as each feed says
         for i, key, manipulate, pending, written in feeds:
-            value = got[i]
+            value = source[i]
             if manipulate is not None:
                 value = manipulate(t, value)
             if value is not written.get(key[1]) or value != value:

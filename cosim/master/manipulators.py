@@ -61,10 +61,10 @@ class InputManipulator:
         self.events = sorted(self.events, key=lambda e: e.time)
         # Where no signal is on and no event acts, the input is its connected value: the
         # windows of the signals (all zero outside start ≤ t ≤ stop), to skip evaluating them.
-        windowed = all(isinstance(s, WindowedSignal) for s in self.signals)
+        windowed = [s for s in self.signals if isinstance(s, WindowedSignal)]
         self._quiet: tuple[float, float] | None = None
-        if windowed and not self.events:
-            starts, stops = [s.start for s in self.signals], [s.stop for s in self.signals]
+        if len(windowed) == len(self.signals) and not self.events:
+            starts, stops = [s.start for s in windowed], [s.stop for s in windowed]
             self._quiet = (min(starts, default=math.inf), max(stops, default=-math.inf))
 
     def __call__(self, t: float, value: float | None) -> float:

@@ -45,7 +45,7 @@ class PooledSlave(Slave):
             except FMICallException:
                 self.close()
                 counts = (self.instantiations, self.resets)
-                self.__init__(self.path, self.name, self.unzip_dir)  # a new instance, nothing cached
+                type(self).__init__(self, self.path, self.name, self.unzip_dir)  # new, nothing cached
                 self.instantiations, self.resets = counts
         super().instantiate(logging_on)
         self._instantiated = True

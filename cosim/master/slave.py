@@ -285,7 +285,7 @@ class Slave:
         numbers = [(n, v) for n, v in pairs if self.variables[n].type != "String"]
         if numbers:
             ns, vs = zip(*numbers, strict=True)
-            self.writer(ns)(vs)  # type: ignore[arg-type]
+            self.writer(ns)(vs)
 
     def get(self, names: Sequence[str]) -> list[float]:
         """fmi2GetReal (and fmi2GetInteger for Integer variables), as floats in ``names`` order."""
