@@ -1,0 +1,616 @@
+"""The native FMUs (fmus/native: C99, libc and libm only) through fmpy, in a C host with an empty
+environment, and under AddressSanitizer, UBSan and valgrind.
+
+* packaging: fmpy validation, the .so needs libc and libm only and exports the FMI 2.0
+  co-simulation functions, sources/ compiles on its own, the win64 DLL's exports;
+* the variables are the pythonfmu twin's, attribute for attribute;
+* the robot equals plant_models.robot.Robot bitwise over the paper's 50 s with the paper's
+  torques and disturbances;
+* FMI behaviour: calls out of order, NaN and bad parameters refused (fmi2Error, a log naming the
+  variable), a step over a sampling instant discarded, the state round trip (get/set, serialised,
+  into another instance), reset, two instances independent, the lazy evaluation with roll-back,
+  one LMI per sampling instant whatever the step;
+* 1000 instantiate/free cycles with every error path, without a leak or an error under ASan and
+  UBSan (compiled from the FMU's sources/) and under valgrind (the shipped .so).
+
+The controller FMU is built with the controller core of fmus/native/controller/ (mhhinf.c); where
+it is absent, with the stand-in of tests/native/stub_core/ (the adapter's behaviour is tested
+either way; the core's equality with the Python controller is tests/test_native_core.py's).
+"""
+# ruff: noqa: F811 - the fixture built_fmus is imported from tests.fmu_support and used as a parameter
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import shutil
+import subprocess
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+import numpy as np
+import pytest
+from fmpy import read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+from fmpy.validation import validate_fmu
+
+from fmus.native import build as native
+from plant_models.robot import Robot
+from tests.fmu_support import DISCARD, ERROR, OK, STATE, Slave, built_fmus, extracted  # noqa: F401
+from tests.test_fmus import (
+    DRIVERS,
+    controller_parameters,
+    measurement,
+    names_variable,
+    paper,
+    plant_parameters,
+    same,
+)
+
+ROOT = Path(__file__).resolve().parent.parent
+HERE = Path(__file__).resolve().parent
+STUB_CORE = HERE / "native" / "stub_core"
+CYCLES = HERE / "native" / "fmi2_cycles.c"
+C_HOST = ROOT / "examples" / "c_host" / "fmi2_host.c"
+COMPILER = shutil.which("cc") or shutil.which("gcc")
+PLANT, CONTROLLER = "WMRPlantNative", "MHHinfControllerNative"
+TWIN = {PLANT: "WMRPlant", CONTROLLER: "MHHinfController"}
+#: The real core when its source is there, else the tests' stand-in (WMR_NATIVE_STUB=1: the stand-in).
+CORE = native.CORE if (native.CORE / "mhhinf.c").exists() and not os.environ.get("WMR_NATIVE_STUB") \
+    else STUB_CORE
+
+pytestmark = pytest.mark.skipif(COMPILER is None, reason="no C compiler (cc) here")
+
+
+@pytest.fixture(scope="session")
+def native_fmus(built_fmus: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """The two native FMUs, built once per session from the session's twins: {name: path}."""
+    out = tmp_path_factory.mktemp("native_fmus")
+    return {name: native.build_native(native.NATIVE[name], built_fmus[TWIN[name]], out,
+                                      core=CORE if name == CONTROLLER else None, log=lambda _m: None)
+            for name in (PLANT, CONTROLLER)}
+
+
+def status_of(call, *args) -> int:
+    """The fmi2Status of an fmpy call (fmpy raises on Discard and worse)."""
+    try:
+        call(*args)
+    except FMICallException as exc:
+        return int(exc.status)
+    return OK
+
+
+def open_native(fmus: dict[str, Path], name: str, instance: str = "n") -> Slave:
+    """An initialised instance with the paper's parameters (the robot at its ξ(0))."""
+    slave = Slave(fmus[name], instance)
+    try:
+        if name == PLANT:
+            slave.initialize(values=plant_parameters(paper()))
+        else:
+            slave.initialize(values=controller_parameters(paper(), list(slave.variables)))
+    except BaseException:
+        slave.close()
+        raise
+    return slave
+
+
+def drive(slave: Slave, name: str, k0: int, n: int) -> list[dict[str, float]]:
+    """Steps k0 … k0+n−1 as tests.test_fmus.drive, with the twin's driver."""
+    h, inputs = DRIVERS[TWIN[name]]
+    records = []
+    for k in range(k0, k0 + n):
+        slave.set(inputs(k))
+        records.append(slave.outputs())
+        assert slave.do_step(k * h, h) == OK, slave.messages[-3:]
+    return records
+
+
+# -- packaging -------------------------------------------------------------------------------------
+@pytest.mark.parametrize("name", [PLANT, CONTROLLER])
+def test_native_fmu_validates_and_needs_only_libc_and_libm(native_fmus, name):
+    path = native_fmus[name]
+    assert validate_fmu(str(path)) == []
+    md = read_model_description(str(path))
+    assert md.coSimulation.modelIdentifier == name and not md.coSimulation.needsExecutionTool
+    unzipped = extracted(path)
+    so = unzipped / "binaries" / "linux64" / f"{name}.so"
+    dynamic = subprocess.run(["readelf", "-d", str(so)], capture_output=True, text=True, check=True).stdout
+    needed = re.findall(r"\(NEEDED\).*\[(.+)\]", dynamic)
+    assert set(needed) <= {"libc.so.6", "libm.so.6"} and "libc.so.6" in needed, needed
+    ldd = subprocess.run(["ldd", str(so)], capture_output=True, text=True, check=True).stdout
+    assert "python" not in ldd.lower(), ldd
+    exported = set(re.findall(r"\sT\s+(\w+)", subprocess.run(["nm", "-D", "--defined-only", str(so)],
+                                                             capture_output=True, text=True).stdout))
+    assert exported == set(native.FMI2_FUNCTIONS), exported ^ set(native.FMI2_FUNCTIONS)
+    with zipfile.ZipFile(path) as z:
+        names = z.namelist()
+    listed = re.findall(r'<File name="([^"]+)"', (unzipped / "modelDescription.xml").read_text())
+    assert listed and all(f"sources/{f}" in names for f in listed)
+    if shutil.which(native.MINGW):
+        assert f"binaries/win64/{name}.dll" in names
+
+
+@pytest.mark.parametrize("name", [PLANT, CONTROLLER])
+def test_sources_compile_on_their_own_warning_free(native_fmus, name, tmp_path):
+    """sources/ as another tool would compile it: `cc -shared sources/<SourceFiles> -lm`, with
+    -Wall -Wextra -pedantic -Werror for the FMI layer and the model (the core's own warnings are
+    its own tests' business)."""
+    unzipped = extracted(native_fmus[name])
+    listed = re.findall(r'<File name="([^"]+)"', (unzipped / "modelDescription.xml").read_text())
+    ours = [f for f in listed if f in ("cosim.c", "plant.c", "controller_fmu.c")]
+    for strict in ours:
+        subprocess.run([COMPILER, "-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-Werror", "-fPIC",
+                        "-c", str(unzipped / "sources" / strict), "-o", str(tmp_path / "x.o")], check=True)
+    subprocess.run([COMPILER, "-std=c99", "-O2", "-fPIC", "-shared", "-o", str(tmp_path / "m.so"),
+                    *(str(unzipped / "sources" / f) for f in listed), "-lm"], check=True)
+
+
+@pytest.mark.skipif(shutil.which(native.MINGW) is None, reason="no mingw-w64 cross compiler")
+def test_win64_dll_exports_the_fmi_functions(native_fmus):
+    for name in (PLANT, CONTROLLER):
+        dll = extracted(native_fmus[name]) / "binaries" / "win64" / f"{name}.dll"
+        dump = subprocess.run([native.MINGW_OBJDUMP, "-p", str(dll)], capture_output=True, text=True,
+                              check=True).stdout
+        assert "pei-x86-64" in dump
+        assert all(re.search(rf"\]\s+{f}\b", dump) for f in native.FMI2_FUNCTIONS), name
+        assert {d.lower() for d in re.findall(r"DLL Name: (\S+)", dump)} <= native.ALLOWED_DLLS
+
+
+def _variables(md: ET.Element) -> list[tuple]:
+    return [(sv.attrib, [(c.tag, c.attrib) for c in sv]) for sv in md.iter("ScalarVariable")]
+
+
+@pytest.mark.parametrize("name", [PLANT, CONTROLLER])
+def test_the_variables_are_the_twins(native_fmus, built_fmus, name):
+    def root(path: Path) -> ET.Element:
+        with zipfile.ZipFile(path) as z:
+            return ET.fromstring(z.read("modelDescription.xml"))
+
+    ours, twin = root(native_fmus[name]), root(built_fmus[TWIN[name]])
+    assert _variables(ours) == _variables(twin)
+    for tag in ("ModelStructure", "UnitDefinitions", "DefaultExperiment", "LogCategories"):
+        assert ET.tostring(ours.find(tag)) == ET.tostring(twin.find(tag)), tag
+    assert len(_variables(ours)) >= 22
+
+
+# -- the robot -------------------------------------------------------------------------------------
+def test_robot_equals_the_python_robot_bitwise_over_the_paper_run(native_fmus, paper_run):
+    """The paper's 50 s with the torques and disturbances of the paper's run: the native robot's
+    outputs equal plant_models.robot.Robot's, and the run's recorded states, to the bit."""
+    cols = paper_run.columns
+    params = plant_parameters(paper())
+    robot = Robot(paper().plant.robot, [params[f"{s}0"] for s in STATE], params["integration_step"])
+    h = paper().step
+    names = [*STATE, "tau1_applied", "tau2_applied"]
+    worst = 0.0
+    with open_native(native_fmus, PLANT) as s:
+        for n in range(len(cols["time"])):
+            inputs = {k: float(cols[f"plant.{k}"][n]) for k in ("tau1", "tau2", "w1", "w2")}
+            s.set(inputs)
+            robot.set_inputs((inputs["tau1"], inputs["tau2"]), (inputs["w1"], inputs["w2"]))
+            got = np.array(s.get_many(names))
+            want = np.array([*robot.xi, *robot.tau_applied])
+            recorded = np.array([cols[f"plant.{k}"][n] for k in names])
+            worst = max(worst, float(np.max(np.abs(got - want))))
+            assert np.array_equal(got, want) and np.array_equal(got, recorded), (n, got - want)
+            assert s.do_step(n * h, h) == OK
+            robot.do_step(h)
+    assert worst == 0.0
+    assert np.max(np.abs(cols["plant.tau1_applied"])) == paper().plant.robot.tau_max  # saturation was hit
+
+
+def test_robot_tunable_parameters_apply_from_the_next_step(native_fmus):
+    with open_native(native_fmus, PLANT) as s:
+        s.set(tau1=3.5, tau2=3.0, w1=0.0, w2=0.0)
+        assert s.get("tau1_applied") == 3.5
+        s.set(tau_max=2.0)  # tunable: a weak motor
+        assert s.get("tau1_applied") == 2.0 and s.get("tau2_applied") == 2.0
+        assert status_of(s.fmu.setReal, [s.variables["b"].valueReference], [0.1]) == ERROR  # fixed
+        assert any(names_variable(m, "b") for m in s.logged(ERROR))
+        assert s.get("b") == paper().plant.robot.b
+
+
+# -- FMI behaviour -----------------------------------------------------------------------------------
+@pytest.mark.parametrize("name", [PLANT, CONTROLLER])
+def test_calls_out_of_order_are_refused_and_reset_recovers(native_fmus, name):
+    h, inputs = DRIVERS[TWIN[name]]
+    with Slave(native_fmus[name], "order") as s:
+        assert s.do_step(0.0, h) == ERROR
+        assert any("before initialisation" in m for m in s.logged(ERROR))
+        assert status_of(s.fmu.exitInitializationMode) == ERROR
+        assert status_of(s.fmu.terminate) == ERROR
+    with open_native(native_fmus, name) as s:
+        fresh = drive(s, name, 0, 2)
+        assert status_of(s.fmu.enterInitializationMode) == ERROR
+        assert any("fmi2EnterInitializationMode" in m for m in s.logged(ERROR))
+        assert status_of(s.fmu.setupExperiment, None, 0.0) == ERROR
+        s.set(inputs(2))
+        assert s.do_step(2 * h, h) == DISCARD  # until reset, saying why
+        assert any("fmi2EnterInitializationMode" in m for m in s.logged(DISCARD))
+        assert s.reset() == OK
+        s.initialize(values=plant_parameters(paper()) if name == PLANT else
+                     controller_parameters(paper(), list(s.variables)))
+        assert all(same(a, b) for a, b in zip(drive(s, name, 0, 2), fresh, strict=True))
+        assert status_of(s.fmu.terminate) == OK
+        assert s.do_step(2 * h, h) == ERROR
+        assert any("after fmi2Terminate" in m for m in s.logged(ERROR))
+        assert status_of(s.fmu.setReal, [s.variables[next(iter(inputs(0)))].valueReference], [1.0]) == ERROR
+        assert s.reset() == OK
+
+
+@pytest.mark.parametrize(
+    ("name", "variable", "value"),
+    [(CONTROLLER, "x", math.nan), (CONTROLLER, "omega", math.inf), (PLANT, "tau1", math.inf),
+     (PLANT, "w2", -math.inf)],
+)
+def test_nonfinite_input_refused(native_fmus, name, variable, value):
+    h, inputs = DRIVERS[TWIN[name]]
+    with open_native(native_fmus, name) as s:
+        drive(s, name, 0, 2)
+        s.set(inputs(2))
+        before = s.outputs()
+        n = len(s.messages)
+        assert status_of(s.fmu.setReal, [s.variables[variable].valueReference], [value]) == ERROR
+        errors = [m for st, m in s.messages[n:] if st == ERROR]
+        assert errors and all(names_variable(m, variable) for m in errors), s.messages[n:]
+        assert s.get(variable) == inputs(2)[variable]  # not taken
+        assert same(s.outputs(), before)
+        n = len(s.messages)
+        assert s.do_step(2 * h, h) == DISCARD
+        assert any(names_variable(m, variable) for st, m in s.messages[n:] if st == DISCARD)
+
+
+@pytest.mark.parametrize(
+    ("name", "variable", "value"),
+    [(PLANT, "m", -1.0), (PLANT, "integration_step", 0.0), (PLANT, "x0", math.nan),
+     (CONTROLLER, "r_c", 0.0), (CONTROLLER, "Ts", 0.0), (CONTROLLER, "tau_max", -4.0),
+     (CONTROLLER, "c3", -0.5), (CONTROLLER, "umax_grid", 1)],
+)
+def test_bad_parameter_refused(native_fmus, name, variable, value):
+    with Slave(native_fmus[name], "bad") as s:
+        var = s.variables[variable]
+        start = float(var.start)
+        s.fmu.setupExperiment(startTime=0.0)
+        s.fmu.enterInitializationMode()
+        setter = s.fmu.setInteger if var.type == "Integer" else s.fmu.setReal
+        given = int(value) if var.type == "Integer" else value
+        assert status_of(setter, [var.valueReference], [given]) == ERROR
+        s.fmu.exitInitializationMode()
+        errors = s.logged(ERROR)
+        assert errors and names_variable(errors[0], variable), s.messages
+        assert s.get(variable) == start
+        s.set(DRIVERS[TWIN[name]][1](0))
+        outputs = s.outputs()
+        assert all(math.isfinite(v) for k, v in outputs.items() if k not in ("gamma", "lyapunov_ratio"))
+        assert s.do_step(0.0, DRIVERS[TWIN[name]][0]) == DISCARD
+        assert any(names_variable(m, variable) for m in s.logged(DISCARD))
+
+
+def test_a_reference_that_is_not_one_is_refused(native_fmus):
+    with Slave(native_fmus[CONTROLLER], "ref") as s:
+        s.fmu.setupExperiment(startTime=0.0)
+        s.fmu.enterInitializationMode()
+        vr = s.variables["reference"].valueReference
+        assert status_of(s.fmu.setString, [vr], ["this is no reference"]) == ERROR
+        assert any(names_variable(m, "reference") for m in s.logged(ERROR))
+        assert s.fmu.getString([vr]) == [b""] or s.fmu.getString([vr]) == [""]
+
+
+def test_wrong_guid_and_garbled_states_are_refused(native_fmus):
+    path = native_fmus[PLANT]
+    md = read_model_description(str(path))
+    other = FMU2Slave(guid="{00000000-0000-0000-0000-000000000000}", unzipDirectory=str(extracted(path)),
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName="wrong")
+    with pytest.raises(Exception, match="nstantiate"):
+        other.instantiate()
+    other.freeLibrary()
+    with open_native(native_fmus, PLANT) as s:
+        drive(s, PLANT, 0, 2)
+        state = s.fmu.getFMUstate()
+        blob = bytes(s.fmu.serializeFMUstate(state))
+        s.fmu.freeFMUstate(state)
+        for bad in (blob[: len(blob) // 2], blob + b"\0", b"WMRFMUS1" + b"\0" * 64, bytes(len(blob))):
+            with pytest.raises(FMICallException):
+                s.fmu.deSerializeFMUstate(bad)
+        assert drive(s, PLANT, 2, 1)  # the instance is unharmed
+
+
+def test_a_step_over_a_sampling_instant_is_discarded(native_fmus):
+    with open_native(native_fmus, CONTROLLER) as s:
+        s.set(measurement(0))
+        tau = s.get_many(["tau1", "tau2"])
+        state = s.fmu.getFMUstate()
+        try:
+            assert s.do_step(0.0, 0.3) == DISCARD
+            assert any("sampling instant" in m for m in s.logged(DISCARD))
+            assert s.get_many(["tau1", "tau2"]) == tau
+            s.fmu.setFMUstate(state)
+            assert s.do_step(0.0, 0.2) == OK
+            assert s.do_step(0.2, 0.15) == OK
+        finally:
+            s.fmu.freeFMUstate(state)
+        state = s.fmu.getFMUstate()
+        try:
+            assert s.do_step(0.35, 0.1) == DISCARD  # would pass over 0.4
+            s.fmu.setFMUstate(state)
+            assert s.do_step(0.35, 0.05) == OK
+        finally:
+            s.fmu.freeFMUstate(state)
+
+
+@pytest.mark.parametrize("name", [PLANT, CONTROLLER])
+def test_fmu_state_get_set_and_serialize(native_fmus, name):
+    with open_native(native_fmus, name, "a") as s, open_native(native_fmus, name, "b") as other:
+        drive(s, name, 0, 3)
+        state = s.fmu.getFMUstate()
+        try:
+            first = drive(s, name, 3, 5)
+            s.fmu.setFMUstate(state)
+            again = drive(s, name, 3, 5)
+            serialized = s.fmu.serializeFMUstate(state)
+        finally:
+            s.fmu.freeFMUstate(state)
+        assert all(same(x, y) for x, y in zip(first, again, strict=True))
+        restored = s.fmu.deSerializeFMUstate(serialized)
+        try:
+            s.fmu.setFMUstate(restored)
+            assert all(same(x, y) for x, y in zip(first, drive(s, name, 3, 5), strict=True))
+        finally:
+            s.fmu.freeFMUstate(restored)
+        into = other.fmu.deSerializeFMUstate(serialized)
+        try:
+            other.fmu.setFMUstate(into)
+            assert all(same(x, y) for x, y in zip(first, drive(other, name, 3, 5), strict=True))
+        finally:
+            other.fmu.freeFMUstate(into)
+
+
+def test_the_state_holds_the_fault_and_the_parameters(native_fmus):
+    with open_native(native_fmus, CONTROLLER) as s:
+        drive(s, CONTROLLER, 0, 1)
+        good = s.fmu.getFMUstate()
+        assert status_of(s.fmu.setReal, [s.variables["x"].valueReference], [math.nan]) == ERROR
+        faulty = s.fmu.getFMUstate()
+        s.fmu.setFMUstate(good)
+        assert s.do_step(0.2, 0.2) == OK
+        s.fmu.setFMUstate(faulty)
+        assert s.do_step(0.2, 0.2) == DISCARD
+        s.fmu.freeFMUstate(good)
+        s.fmu.freeFMUstate(faulty)
+    with Slave(native_fmus[CONTROLLER], "p") as s:  # a state with other parameters, into an instance
+        s.initialize(values={**controller_parameters(paper(), list(s.variables)), "r_c": 2.0})
+        drive(s, CONTROLLER, 0, 2)
+        state = s.fmu.getFMUstate()
+        blob = s.fmu.serializeFMUstate(state)
+        s.fmu.freeFMUstate(state)
+        expected = drive(s, CONTROLLER, 2, 2)
+    with open_native(native_fmus, CONTROLLER, "q") as q:
+        into = q.fmu.deSerializeFMUstate(blob)
+        q.fmu.setFMUstate(into)
+        q.fmu.freeFMUstate(into)
+        assert q.get("r_c") == 2.0
+        assert all(same(x, y) for x, y in zip(expected, drive(q, CONTROLLER, 2, 2), strict=True))
+
+
+@pytest.mark.parametrize("name", [PLANT, CONTROLLER])
+def test_reset_equals_fresh_instance(native_fmus, name):
+    changed = {"r_c": 2.0, "q1": 3.0} if name == CONTROLLER else {"m": 90.0, "x0": 1.0}
+    with Slave(native_fmus[name], "r") as s:
+        s.initialize(values=changed)
+        drive(s, name, 0, 3)
+        assert status_of(s.fmu.setReal, [s.variables[next(iter(DRIVERS[TWIN[name]][1](0)))].valueReference],
+                         [math.nan]) == ERROR
+        assert s.reset() == OK
+        assert all(s.get(k) == float(s.variables[k].start) for k in changed)  # the start values again
+        s.initialize(values=plant_parameters(paper()) if name == PLANT else
+                     controller_parameters(paper(), list(s.variables)))
+        after_reset = drive(s, name, 0, 4)
+    with open_native(native_fmus, name, "fresh") as f:
+        fresh = drive(f, name, 0, 4)
+    assert all(same(x, y) for x, y in zip(after_reset, fresh, strict=True))
+
+
+def test_two_controller_instances_are_independent(native_fmus):
+    seq_a = [measurement(k) for k in range(6)]
+    seq_b = [measurement(10 + 2 * k) for k in range(6)]
+
+    def solo(seq):
+        with open_native(native_fmus, CONTROLLER, "solo") as s:
+            out = []
+            for k, xi in enumerate(seq):
+                s.set(xi)
+                out.append(s.outputs())
+                assert s.do_step(0.2 * k, 0.2) == OK
+            return out
+
+    with open_native(native_fmus, CONTROLLER, "a") as a, open_native(native_fmus, CONTROLLER, "b") as b:
+        got_a, got_b = [], []
+        for k in range(6):
+            a.set(seq_a[k])
+            b.set(seq_b[k])
+            got_b.append(b.outputs())
+            got_a.append(a.outputs())
+            assert a.do_step(0.2 * k, 0.2) == OK
+            assert b.do_step(0.2 * k, 0.2) == OK
+        assert status_of(a.fmu.setReal, [a.variables["x"].valueReference], [math.nan]) == ERROR
+        assert a.do_step(1.2, 0.2) == DISCARD and b.do_step(1.2, 0.2) == OK  # a fault in one only
+    assert all(same(x, y) for x, y in zip(got_a, solo(seq_a), strict=True))
+    assert all(same(x, y) for x, y in zip(got_b, solo(seq_b), strict=True))
+    assert not same(got_a[-1], got_b[-1])
+
+
+def test_direct_feedthrough_with_roll_back(native_fmus):
+    """Inputs set at a communication point are what the outputs read next belong to; inputs set
+    again at the same instant replace them as if the first had never been set (the outputs equal
+    those of an instance that saw only the last ones)."""
+    a, b, c, d = (measurement(k) for k in (0, 3, 5, 7))
+
+    def only(calls):
+        with open_native(native_fmus, CONTROLLER, "only") as s:
+            for k, xi in enumerate(calls):
+                s.set(xi)
+                out = s.outputs()
+                if k < len(calls) - 1:
+                    assert s.do_step(0.2 * k, 0.2) == OK
+            return out
+
+    with open_native(native_fmus, CONTROLLER) as s:
+        s.set(a)
+        first = s.outputs()
+        assert first["solves"] >= 1
+        s.set(b)
+        assert same(s.outputs(), only([b])) and not same(s.outputs(), first)
+        assert s.do_step(0.0, 0.2) == OK
+        s.set(c)
+        s.outputs()
+        s.set(d)
+        assert same(s.outputs(), only([b, d]))
+        s.set(c)
+        assert same(s.outputs(), only([b, c]))
+        assert s.do_step(0.2, 0.2) == OK
+        s.set(a)
+        assert same(s.outputs(), only([b, c, a]))
+
+
+def test_one_lmi_per_sampling_instant_whatever_the_step(native_fmus):
+    """Communication steps 0.2, 0.1 and 0.05 s with the measurement held between instants: the
+    same outputs at every instant k·Ts; no solve in between."""
+    at_instants = {}
+    for h in (0.2, 0.1, 0.05):
+        per = round(0.2 / h)
+        rows = []
+        with open_native(native_fmus, CONTROLLER) as s:
+            for n in range(round(2.0 / h) + 1):
+                s.set(measurement(n // per))
+                got = s.outputs()
+                if n % per == 0:
+                    assert got["solves"] >= 1, (h, n)
+                    rows.append(got)
+                else:
+                    assert got["solves"] == 0 and got["gamma"] == rows[-1]["gamma"], (h, n)
+                assert s.do_step(n * h, h) == OK
+        at_instants[h] = rows
+    assert len(at_instants[0.2]) == 11
+    keys = ("gamma", "eps", "status", "tau1", "tau2", "lyapunov_ratio", "solves", "iterations")
+    for h in (0.1, 0.05):
+        for k, (x, y) in enumerate(zip(at_instants[0.2], at_instants[h], strict=True)):
+            assert np.array_equal([x[key] for key in keys], [y[key] for key in keys], equal_nan=True), (h, k)
+
+
+def test_outputs_before_any_evaluation_are_the_reference(native_fmus):
+    with Slave(native_fmus[CONTROLLER], "before") as s, Slave(native_fmus[CONTROLLER], "ref") as r:
+        s.fmu.setupExperiment(startTime=0.0)
+        s.fmu.enterInitializationMode()
+        s.fmu.exitInitializationMode()
+        r.initialize()
+        r.set(measurement(0))
+        out = r.outputs()  # an evaluation: its reference is the reference at t = 0
+        assert [s.fmu.getReal([s.variables[f"{n}_d"].valueReference])[0] for n in STATE] == \
+            [out[f"{n}_d"] for n in STATE]
+
+
+# -- outside Python ------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def c_host(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    binary = tmp_path_factory.mktemp("c_host") / "fmi2_host"
+    subprocess.run([COMPILER, "-O2", "-Wall", "-Werror", "-o", str(binary), str(C_HOST), "-ldl"], check=True)
+    return binary
+
+
+@pytest.mark.parametrize("name", [PLANT, CONTROLLER])
+def test_the_c_host_runs_the_native_fmu_with_an_empty_environment(native_fmus, c_host, name, tmp_path):
+    """examples/c_host under `env -i`: no variable at all, no Python; the same numbers as fmpy."""
+    path = native_fmus[name]
+    unzipped = Path(shutil.copytree(extracted(path), tmp_path / "unzipped"))
+    md = read_model_description(str(path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    if name == CONTROLLER:
+        settings, outputs, step, n = measurement(0), ("tau1", "tau2", "gamma", "x_d"), 0.2, 5
+    else:
+        settings = {"x0": 0.1, "y0": -1.0, "phi0": 0.4, "v0": 0.6, "omega0": 0.4, "tau1": 3.0, "tau2": -1.0,
+                    "w1": 2.0}
+        outputs, step, n = ("x", "y", "phi", "v", "omega", "tau1_applied"), 0.01, 50
+    command = ["env", "-i", str(c_host), str(unzipped), md.coSimulation.modelIdentifier, md.guid, repr(step),
+               str(n), *(f"{vr[k]}={v!r}" for k, v in settings.items()), "--", *(str(vr[k]) for k in outputs)]
+    run = subprocess.run(command, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    from_c = np.array([[float(x) for x in line.split(",")] for line in run.stdout.splitlines()])
+    rows = []
+    with Slave(path, "fmpy") as s:
+        s.initialize(0.0, settings)
+        for k in range(n + 1):
+            rows.append([k * step, *s.get_many(outputs)])
+            if k < n:
+                assert s.do_step(k * step, step) == OK
+    assert from_c.shape == (n + 1, 1 + len(outputs))
+    assert np.array_equal(from_c, np.array(rows))
+    assert np.any(from_c[:, 1] != from_c[0, 1])  # something moved
+
+
+# -- leaks and sanitisers ----------------------------------------------------------------------------
+def cycle_arguments(path: Path, every: int) -> list[str]:
+    """fmi2_cycles's arguments for the FMU at ``path`` (tests/native/fmi2_cycles.c)."""
+    md = read_model_description(str(path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    name = md.coSimulation.modelIdentifier
+    if name == PLANT:
+        params = {"m": 80.0, "x0": 0.1, "y0": -1.0, "phi0": 0.4}
+        inputs = {"tau1": 1.5, "tau2": -1.0, "w1": 0.5, "w2": 0.1}
+        step = 0.01
+    else:
+        params = {"m": 80.0, "r_c": 1.0}
+        inputs = measurement(0)
+        step = 0.2
+    outputs = [v for v in md.modelVariables if v.causality == "output"]
+    reals = [str(v.valueReference) for v in outputs if v.type == "Real"]
+    ints = [str(v.valueReference) for v in outputs if v.type == "Integer"]
+    return [md.guid, "1000", str(every), repr(step), "--", *(f"{vr[k]}={v!r}" for k, v in params.items()),
+            "--", *(f"{vr[k]}={v!r}" for k, v in inputs.items()), "--", *reals, "--", *ints]
+
+
+EVERY = {PLANT: 1, CONTROLLER: 50}  # cycles with steps and error paths: every one / every 50th
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", [PLANT, CONTROLLER])
+def test_1000_cycles_clean_under_address_and_undefined_behaviour_sanitizers(native_fmus, name, tmp_path):
+    """The FMU's own sources/ compiled with -fsanitize=address,undefined into the cycle driver:
+    1000 instantiate/free cycles with every error path; LeakSanitizer reports any leak at exit,
+    and any finding fails the run."""
+    unzipped = extracted(native_fmus[name])
+    listed = re.findall(r'<File name="([^"]+)"', (unzipped / "modelDescription.xml").read_text())
+    binary = tmp_path / "cycles"
+    subprocess.run([COMPILER, "-std=c99", "-O2", "-g", "-fsanitize=address,undefined",
+                    "-fno-sanitize-recover=all", "-fno-omit-frame-pointer", "-ffp-contract=off",
+                    f"-I{unzipped / 'sources'}", "-o", str(binary), str(CYCLES),
+                    *(str(unzipped / "sources" / f) for f in listed), "-lm"], check=True)
+    env = {"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=0:exitcode=23",
+           "UBSAN_OPTIONS": "print_stacktrace=1:halt_on_error=1:exitcode=24", "PATH": "/usr/bin:/bin"}
+    run = subprocess.run([str(binary), *cycle_arguments(native_fmus[name], EVERY[name])], env=env,
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0 and run.stdout.strip() == "done 1000", run.stderr[-4000:]
+    assert "ERROR: " not in run.stderr and "runtime error" not in run.stderr, run.stderr[-4000:]
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(shutil.which("valgrind") is None, reason="no valgrind")
+@pytest.mark.parametrize("name", [PLANT, CONTROLLER])
+def test_1000_cycles_of_the_shipped_library_leak_nothing_under_valgrind(native_fmus, name, tmp_path):
+    """The shipped binaries/linux64/<id>.so, linked into the cycle driver, under valgrind
+    --leak-check=full: no error, nothing definitely, indirectly or possibly lost."""
+    unzipped = extracted(native_fmus[name])
+    so = unzipped / "binaries" / "linux64" / f"{name}.so"
+    binary = tmp_path / "cycles"
+    subprocess.run([COMPILER, "-std=c99", "-O2", f"-I{unzipped / 'sources'}", "-o", str(binary), str(CYCLES),
+                    str(so), f"-Wl,-rpath,{so.parent}"], check=True)
+    every = {PLANT: 1, CONTROLLER: 250}[name]
+    run = subprocess.run(["valgrind", "--leak-check=full", "--show-leak-kinds=all",
+                          "--errors-for-leak-kinds=all", "--error-exitcode=25", str(binary),
+                          *cycle_arguments(native_fmus[name], every)],
+                         capture_output=True, text=True, timeout=900)
+    assert run.returncode == 0 and run.stdout.strip() == "done 1000", run.stderr[-4000:]
+    assert "ERROR SUMMARY: 0 errors" in run.stderr, run.stderr[-4000:]
+    assert "All heap blocks were freed" in run.stderr, run.stderr[-3000:]
