@@ -14,11 +14,17 @@ makes the trajectories part by a few millimetres over the 50 s (measured: x 3.47
 mm). The disturbances w1, w2 that the SignalSource FMUs feed the plant in Ecos are those the
 fmpy master's manipulators give, to Ecos' 6 printed decimals (measured 5.0e-7 N, N·m): the
 signal source has no output delay to add, its output depends on time only.
+
+The SSD is also checked against the SSP 1.0 schemas (../shared/schemas/ssp/, with lxml), against
+the rules by which OMSimulator imports an SSP (read from its importer, not run: see
+``omsimulator_import``), and for algebraic loops at initialisation as a master sees them from the
+FMUs' InitialUnknowns.
 """
 
 from __future__ import annotations
 
 import json
+import re
 import xml.etree.ElementTree as ET
 import zipfile
 from dataclasses import replace
@@ -28,8 +34,16 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from cosim.export.ecos import SSD_NS, SSV_NS, read_ecos_csv, run_ecos, why_unavailable
-from cosim.export.ssp import PARAMETER_SET, export_ssp
+from cosim.export.ecos import SSC_NS, SSD_NS, SSV_NS, read_ecos_csv, run_ecos, why_unavailable
+from cosim.export.ssp import (
+    COMPONENT_TYPE,
+    OMS_ANNOTATION,
+    OMS_NS,
+    OSP_ANNOTATION,
+    OSP_NS,
+    PARAMETER_SET,
+    export_ssp,
+)
 from cosim.master.manipulators import Event, event_from_definition
 from cosim.master.signals import signal_definition, signal_from_definition
 from cosim.run import ColumnRecorder
@@ -156,6 +170,177 @@ def test_an_event_on_a_free_input_travels_with_the_signals(fmu_dir: Path, tmp_pa
         for p in c.iter(f"{{{SSV_NS}}}Parameter")
     }
     assert [event_from_definition(d) for d in json.loads(text["events"] or "")] == [event.event]
+
+
+#: The SSP 1.0 schemas (their README says how to validate with them).
+SCHEMAS = Path(__file__).resolve().parents[2] / "shared" / "schemas" / "ssp"
+
+
+@pytest.mark.skipif(not (SCHEMAS / "SystemStructureDescription.xsd").is_file(), reason=f"no {SCHEMAS}")
+@pytest.mark.parametrize("name", ["paper_fig4", "paper_fig4_dfl_a", "step_disturbance"])
+def test_ssd_is_valid_against_the_ssp_schemas(name: str, fmu_dir: Path, tmp_path: Path) -> None:
+    from lxml import etree
+
+    schema = etree.XMLSchema(etree.parse(str(SCHEMAS / "SystemStructureDescription.xsd")))
+    archive = export_ssp(short_scenario(name), fmu_dir, tmp_path / f"{name}.ssp")
+    with zipfile.ZipFile(archive) as zf:
+        document = etree.fromstring(zf.read("SystemStructure.ssd"))
+    assert schema.validate(document), schema.error_log
+    document.find(_ssd_tag("System")).set("version", "1.0")  # an attribute the schema does not allow
+    assert not schema.validate(document)
+
+
+class OMSImportError(Exception):
+    """Where OMSimulator's importer stops, with the words it logs."""
+
+
+_OMS_IDENT = re.compile(r"[a-zA-Z][a-zA-Z0-9_]*")
+
+
+def omsimulator_import(ssd: bytes) -> dict[str, list[str]]:
+    """The components OMSimulator imports from an SSD, by the rules of its importer as read in
+    OpenModelica/OMSimulator at v3.0.0-111 (b3cd4589, the version of issue 17; not run here):
+
+    - command line and C API (src/OMSimulatorLib, pugixml, literal ``ssd:``/``ssc:``/``oms:``
+      names): Model::importFromSnapshot takes ssd:System, Units, Enumerations, DefaultExperiment
+      only; Model::getSystemType gives the root system a type only from its
+      ``ssd:Annotations/ssc:Annotation[type=org.openmodelica]/oms:Annotations/
+      oms:SimulationInformation`` (a FixedStepMaster or VariableStepMaster makes a co-simulation
+      system), otherwise System::NewSystem logs an internal error; ComRef::isValidIdent wants
+      names ``[a-zA-Z][a-zA-Z0-9_]*``; SystemWC::setSolverMethod knows oms-ma, oms-mav, oms-mav2;
+      a component's type must be application/x-fmu-sharedlibrary or empty; ComponentFMUCS takes
+      only ssd:Connectors, ssd:ElementGeometry and ssd:ParameterBindings inside a component;
+      Values::importStartValuesHelper reads ssv:Real, Integer and Boolean (a String is logged as
+      an error and skipped);
+    - Python API (src/OMSimulatorPython/utils.py parseElements): only components whose type is
+      written application/x-fmu-sharedlibrary are FMUs; others are skipped without a word.
+
+    Returns {"cli": components, "python": components, "unread": component.parameter of the
+    String values the command line skips}. Raises OMSImportError where the command line fails.
+    """
+    text = ssd.decode()
+    root = ET.fromstring(ssd)
+    for prefix in ("ssd", "ssc", "ssv", "oms"):  # pugixml matches the literal prefixes
+        uri = {"ssd": SSD_NS, "ssc": SSC_NS, "ssv": SSV_NS, "oms": OMS_NS}[prefix]
+        if f"xmlns:{prefix}=" in text:
+            assert f'xmlns:{prefix}="{uri}"' in text, prefix
+    allowed = {_ssd_tag(t) for t in ("System", "Units", "Enumerations", "DefaultExperiment")}
+    if any(child.tag not in allowed for child in root):
+        raise OMSImportError("wrong xml schema detected")
+    system = root.find(_ssd_tag("System"))
+    assert system is not None
+    for name in (root.get("name", ""), system.get("name", "")):
+        if not _OMS_IDENT.fullmatch(name):
+            raise OMSImportError(f'"{name}" is not a valid identifier')
+    annotation = system.find(f"{_ssd_tag('Annotations')}/{{{SSC_NS}}}Annotation")
+    info = None
+    if annotation is not None and annotation.get("type") == OMS_ANNOTATION:
+        info = annotation.find(f"{{{OMS_NS}}}Annotations/{{{OMS_NS}}}SimulationInformation")
+    masters = (f"{{{OMS_NS}}}FixedStepMaster", f"{{{OMS_NS}}}VariableStepMaster")
+    master = None if info is None else next((m for m in info if m.tag in masters), None)
+    if master is None or not master.get("description"):
+        raise OMSImportError(f'[NewSystem] internal error; Unable to add System "{system.get("name")}"')
+    if master.get("description") not in ("oms-ma", "oms-mav", "oms-mav2"):
+        raise OMSImportError(f"unknown master {master.get('description')!r}")
+    cli, python, unread = [], [], []
+    component_children = {_ssd_tag(t) for t in ("Connectors", "ElementGeometry", "ParameterBindings")}
+    for component in system.iter(_ssd_tag("Component")):
+        name, kind = component.get("name", ""), component.get("type")
+        if kind not in (None, "", COMPONENT_TYPE) or not _OMS_IDENT.fullmatch(name):
+            raise OMSImportError(f"component {name}: type {kind!r}")
+        wrong = [child.tag for child in component if child.tag not in component_children]
+        if wrong:
+            raise OMSImportError(f"component {name}: wrong xml schema detected: {wrong}")
+        unread += [f"{name}.{p.get('name')}" for p in component.iter(f"{{{SSV_NS}}}Parameter")
+                   if p.find(f"{{{SSV_NS}}}String") is not None]
+        cli.append(name)
+        if kind == COMPONENT_TYPE:
+            python.append(name)
+    return {"cli": cli, "python": python, "unread": unread}
+
+
+def test_omsimulator_importer_logic_loads_every_component(fmu_dir: Path, tmp_path: Path) -> None:
+    scenario = short_scenario("paper_fig4")
+    with zipfile.ZipFile(export_ssp(scenario, fmu_dir, tmp_path / "p.ssp")) as zf:
+        ssd = zf.read("SystemStructure.ssd")
+    loaded = omsimulator_import(ssd)
+    everything = ["plant", "controller", "plant_w1", "plant_w2"]
+    assert loaded["cli"] == loaded["python"] == everything
+    # the disturbances' definitions are Strings, which its command line skips (said in the guide)
+    sources = {f"plant_w{j}.{p}" for j in (1, 2) for p in ("signals", "events")}
+    assert sources <= set(loaded["unread"])
+    master = ET.fromstring(ssd).find(f".//{{{OMS_NS}}}FixedStepMaster")
+    assert master is not None and float(master.get("stepSize", "nan")) == scenario.step
+
+    # What issue 17 saw with the export before: no component type, no master annotation.
+    old = ET.fromstring(ssd)
+    for component in old.iter(_ssd_tag("Component")):
+        del component.attrib["type"]
+    assert omsimulator_import(ET.tostring(old))["python"] == []  # silently empty
+    system = old.find(_ssd_tag("System"))
+    system.remove(system.find(_ssd_tag("Annotations")))
+    with pytest.raises(OMSImportError, match=r"internal error; Unable to add System \"paper_fig4\""):
+        omsimulator_import(ET.tostring(old))
+
+
+def test_ssd_names_its_step_for_libcosim(fmu_dir: Path, tmp_path: Path) -> None:
+    """libcosim's SSP parser (ssp_parser.cpp) takes its algorithm from the DefaultExperiment's
+    com.opensimulationplatform annotation; the scenario's base step is there."""
+    scenario = short_scenario("paper_fig4")
+    root = read_ssd(export_ssp(scenario, fmu_dir, tmp_path / "p.ssp"))
+    experiment = root.find(_ssd_tag("DefaultExperiment"))
+    assert experiment is not None
+    annotation = experiment.find(f"{_ssd_tag('Annotations')}/{{{SSC_NS}}}Annotation")
+    assert annotation is not None and annotation.get("type") == OSP_ANNOTATION
+    algorithm = annotation.find(f"{{{OSP_NS}}}Algorithm/{{{OSP_NS}}}FixedStepAlgorithm")
+    assert algorithm is not None and float(algorithm.get("baseStepSize", "nan")) == scenario.step == STEP
+
+
+def initialisation_loops(archive: Path, tmp_path: Path, declared: bool = True) -> list[list[str]]:
+    """The algebraic loops a master finds at initialisation in the exported system: cycles of the
+    graph "input → output of the same FMU" (from each FMU's InitialUnknowns; every input where
+    none are declared, or everywhere if not ``declared``) plus the SSD's connections."""
+    root = read_ssd(archive)
+    with zipfile.ZipFile(archive) as zf:
+        zf.extractall(tmp_path / "loops")
+    edges: dict[str, set[str]] = {}
+    for component in root.iter(_ssd_tag("Component")):
+        name = component.get("name", "")
+        md = read_model_description(str(tmp_path / "loops" / component.get("source", "")))
+        inputs = [v.name for v in md.modelVariables if v.causality == "input"]
+        for unknown in md.initialUnknowns:
+            deps = unknown.dependencies
+            listed = inputs if deps is None else [d.name for d in deps if d.causality == "input"]
+            sources = listed if declared else inputs
+            for i in sources:
+                edges.setdefault(f"{name}.{i}", set()).add(f"{name}.{unknown.variable.name}")
+    for c in root.iter(_ssd_tag("Connection")):
+        start = f"{c.get('startElement')}.{c.get('startConnector')}"
+        edges.setdefault(start, set()).add(f"{c.get('endElement')}.{c.get('endConnector')}")
+    loops, state = [], {}
+
+    def visit(node: str, path: list[str]) -> None:
+        state[node] = "open"
+        for nxt in sorted(edges.get(node, ())):
+            if state.get(nxt) == "open":
+                loops.append(path[path.index(nxt):] if nxt in path else [nxt])
+            elif nxt not in state:
+                visit(nxt, [*path, nxt])
+        state[node] = "done"
+
+    for node in sorted(edges):
+        if node not in state:
+            visit(node, [node])
+    return loops
+
+
+def test_no_algebraic_loop_at_initialisation(fmu_dir: Path, tmp_path: Path) -> None:
+    archive = export_ssp(short_scenario("paper_fig4"), fmu_dir, tmp_path / "p.ssp")
+    assert initialisation_loops(archive, tmp_path) == []
+    # Without the InitialUnknowns' dependencies (FMI's default: every known) the loop
+    # plant.tau → plant.x → controller.x → controller.tau → plant.tau appears, as OMSimulator reported.
+    loops = initialisation_loops(archive, tmp_path, declared=False)
+    assert any({"plant.x", "controller.x", "controller.tau1", "plant.tau1"} <= set(loop) for loop in loops)
 
 
 def fmpy_run(scenario: Scenario, fmu_dir: Path) -> dict[str, np.ndarray]:

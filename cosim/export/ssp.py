@@ -19,14 +19,33 @@ values (the robot and its initial state ξ(0), the controller's model, reference
 the signal definitions) form the parameter set :data:`PARAMETER_SET`, which a tool applies on
 request (Ecos: ``--parameterSet scenario``).
 
-The XML is written as Ecos reads it: literal ``ssd:``/``ssc:``/``ssv:`` prefixes, ``version="1.0"``
-and every connected variable declared as a connector of its component. SSP 1.0 has one
-communication step for the whole system in most tools (Ecos included); the controller's step of
-the scenario is not part of the archive.
+The XML is written as Ecos, libcosim and OMSimulator read it: literal ``ssd:``/``ssc:``/``ssv:``
+prefixes, ``version="1.0"``, every connected variable declared as a connector of its component,
+and every component's ``type`` (``application/x-fmu-sharedlibrary``: OMSimulator's Python API
+imports no component without it, though SSP 1.0 makes it the default). SSP 1.0 has one
+communication step for the whole system in most tools; the archive names it, the scenario's
+base step h (:func:`system_step`), in two vendor annotations that the tools' importers read:
+
+* the System's ``org.openmodelica`` annotation, ``oms:SimulationInformation/oms:FixedStepMaster``
+  with ``description="oms-ma"`` and ``stepSize`` h: OMSimulator's importer (OMSimulatorLib,
+  ``Model::getSystemType``, ``SystemWC::importFromSSD_SimulationInformation``) makes a
+  weakly coupled (co-simulation) system of it; without it the system has no type and the import
+  fails ("[NewSystem] internal error");
+* the DefaultExperiment's ``com.opensimulationplatform`` annotation,
+  ``osp:Algorithm/osp:FixedStepAlgorithm`` with ``baseStepSize`` h: libcosim's SSP parser makes
+  its algorithm of it; without it libcosim needs a step size of its caller (and libcosimpy
+  0.0.6 crashes without one).
+
+Every FMU then steps at h, the controller too (its feedback acts every h; its LMI is still solved
+at each sampling instant k·Ts); the scenario's controller step is not part of the archive. The
+export stays valid against the SSP 1.0 schemas (``tests/test_ssp.py``); no component carries an
+annotation (OMSimulator refuses any child of a component other than its connectors, geometry
+and parameter bindings).
 """
 
 from __future__ import annotations
 
+import re
 import shutil
 import tempfile
 import xml.etree.ElementTree as ET
@@ -56,6 +75,18 @@ COMPONENTS = ("plant", "controller")
 SOURCE_FMU = "SignalSource"
 #: The output of a signal-source component.
 SOURCE_OUTPUT = "y"
+#: The ``type`` of every component: an FMU (SSP 1.0's default, which OMSimulator's Python API wants written).
+COMPONENT_TYPE = "application/x-fmu-sharedlibrary"
+#: OMSimulator's annotation namespace and type, and the name of its fixed-step co-simulation master.
+OMS_NS = "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"
+OMS_ANNOTATION = "org.openmodelica"
+OMS_MASTER = "oms-ma"
+#: libcosim's (Open Simulation Platform) SSP annotation namespace and type.
+OSP_NS = "http://opensimulationplatform.com/SSP/OSPAnnotations"
+OSP_ANNOTATION = "com.opensimulationplatform"
+# OMSimulator's (pugixml) and libcosim's (boost property tree) readers match literal prefixes.
+for _prefix, _uri in (("oms", OMS_NS), ("osp", OSP_NS)):
+    ET.register_namespace(_prefix, _uri)
 
 
 def _ssd(tag: str) -> str:
@@ -163,11 +194,46 @@ def connectors_of(
     return connectors
 
 
+def system_name(scenario: Scenario) -> str:
+    """The name of the SSD and of its system: the scenario's, made an identifier as OMSimulator
+    wants model and system names (``[a-zA-Z][a-zA-Z0-9_]*``): other characters become ``_``."""
+    name = re.sub(r"[^a-zA-Z0-9_]", "_", scenario.name)
+    return name if re.match(r"[a-zA-Z]", name) else f"s_{name}"
+
+
+def system_step(scenario: Scenario) -> float:
+    """The one communication step [s] of the exported system: the scenario's base step."""
+    return float(scenario.step)
+
+
+def _annotation(parent: ET.Element, kind: str) -> ET.Element:
+    """A new ssd:Annotations/ssc:Annotation of ``kind`` under ``parent``; returns the annotation."""
+    block = ET.SubElement(parent, _ssd("Annotations"))
+    return ET.SubElement(block, f"{{{SSC_NS}}}Annotation", {"type": kind})
+
+
+def _add_omsimulator_master(system: ET.Element, step: float) -> None:
+    """OMSimulator's fixed-step co-simulation master of step ``step`` for ``system``."""
+    info = ET.SubElement(
+        ET.SubElement(_annotation(system, OMS_ANNOTATION), f"{{{OMS_NS}}}Annotations"),
+        f"{{{OMS_NS}}}SimulationInformation",
+    )
+    ET.SubElement(info, f"{{{OMS_NS}}}FixedStepMaster", {"description": OMS_MASTER, "stepSize": repr(step)})
+
+
+def _add_libcosim_algorithm(experiment: ET.Element, step: float) -> None:
+    """libcosim's fixed-step algorithm of base step ``step`` for the default experiment."""
+    algorithm = ET.SubElement(_annotation(experiment, OSP_ANNOTATION), f"{{{OSP_NS}}}Algorithm")
+    ET.SubElement(algorithm, f"{{{OSP_NS}}}FixedStepAlgorithm", {"baseStepSize": repr(step)})
+
+
 def _add_component(
     elements: ET.Element, name: str, source: str, connectors: Mapping[str, str]
 ) -> ET.Element:
-    """An ssd:Component with its ssd:Connectors (each a Real); returns the component."""
-    component = ET.SubElement(elements, _ssd("Component"), {"name": name, "source": source})
+    """An ssd:Component (an FMU) with its ssd:Connectors (each a Real); returns the component."""
+    component = ET.SubElement(
+        elements, _ssd("Component"), {"name": name, "type": COMPONENT_TYPE, "source": source}
+    )
     block = ET.SubElement(component, _ssd("Connectors"))
     for variable, kind in connectors.items():
         connector = ET.SubElement(block, _ssd("Connector"), {"name": variable, "kind": kind})
@@ -194,16 +260,20 @@ def system_structure(scenario: Scenario, sources: Mapping[str, Path]) -> ET.Elem
     connectors = connectors_of(links, causalities)
     plant_names = [n for n, kind in causalities["plant"].items() if kind in ("parameter", "tunable")]
     parameters = scenario_parameters(scenario, plant_names)
-    root = ET.Element(_ssd("SystemStructureDescription"), {"name": scenario.name, "version": "1.0"})
-    system = ET.SubElement(root, _ssd("System"), {"name": scenario.name})
+    name = system_name(scenario)
+    root = ET.Element(_ssd("SystemStructureDescription"), {"name": name, "version": "1.0"})
+    system = ET.SubElement(root, _ssd("System"), {"name": name})
     elements = ET.SubElement(system, _ssd("Elements"))
     for name, path in sources.items():
         component = _add_component(elements, name, f"resources/{path.name}", connectors[name])
         add_parameter_set(component, PARAMETER_SET, parameters[name], fmu_variable_types(path), name)
     _add_connections(system, links)
-    ET.SubElement(
+    step = system_step(scenario)
+    _add_omsimulator_master(system, step)
+    experiment = ET.SubElement(
         root, _ssd("DefaultExperiment"), {"startTime": "0.0", "stopTime": repr(float(scenario.stop_time))}
     )
+    _add_libcosim_algorithm(experiment, step)
     ET.indent(root)
     return ET.ElementTree(root)
 
