@@ -2,8 +2,11 @@
 
     python build_fmu.py [--clean] [--out build/fmus] [NAME ...]
 
-NAME is any of MHHinfController, DFLController, WMRPlant, SignalSource (default: all). An FMU is
-rebuilt only when its sources, this script or pythonfmu changed (``--clean``: always).
+NAME is any of MHHinfController, DFLController, WMRPlant, SignalSource, and the native
+WMRPlantNative, MHHinfControllerNative (default: all; the native ones where there is a C
+compiler). An FMU is rebuilt only when its sources, this script or pythonfmu changed
+(``--clean``: always). The native FMUs (C99, no Python inside) are built by
+:mod:`fmus.native.build` from their pythonfmu twins, whose variables they take over.
 
 Each FMU carries in its ``resources/`` a copy of the project's ``plant_models``, ``references``,
 ``fmu_controller`` and ``fmus`` packages (without ``fmus/native``, the native FMUs' sources)
@@ -31,6 +34,11 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from xml.etree import ElementTree as ET
+
+from fmus.native import build as native_build
+
+#: The native FMUs (C, no Python inside), built from their pythonfmu twins: fmus/native/build.py.
+NATIVE_FMUS = native_build.NATIVE
 
 PACKAGES = ("plant_models", "references", "fmu_controller", "fmus")
 #: The modules of ``cosim`` the FMUs carry besides PACKAGES: SignalSource and the signal logic it runs.
@@ -342,7 +350,24 @@ def build_one(
 
 
 def build(names: list[str], out_dir: Path, clean: bool = False, log=print) -> list[Path]:
-    """Build the FMUs named (rebuilding only stale ones unless ``clean``); returns their paths."""
+    """Build the FMUs named (rebuilding only stale ones unless ``clean``); returns their paths.
+
+    Names of :data:`NATIVE_FMUS` build the native FMUs (fmus/native/build.py) from their pythonfmu
+    twins, which are built first (into ``out_dir`` too) when they are not among ``names``."""
+    native_names = [n for n in names if n in NATIVE_FMUS]
+    if native_names:
+        twins = [NATIVE_FMUS[n].twin for n in native_names]
+        built = build([n for n in names if n in FMUS], out_dir, clean=clean, log=log)
+        extra = [t for t in dict.fromkeys(twins) if t not in names]
+        if extra:
+            build(extra, out_dir, clean=clean, log=log)
+        try:
+            made = native_build.build(native_names, {t: out_dir / f"{t}.fmu" for t in twins}, out_dir,
+                                      clean=clean, log=log)
+        except native_build.NativeBuildError as exc:
+            raise BuildError(str(exc)) from exc
+        by_name = {p.stem: p for p in [*built, *made]}
+        return [by_name[n] for n in names]
     out_dir.mkdir(parents=True, exist_ok=True)
     key = content_hash()
     package = f"wmr_{key}"
@@ -381,20 +406,26 @@ def build_for_command(names: list[str], out_dir: Path, quiet: bool, error: type[
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="Build the project's FMUs (FMI 2.0 co-simulation).")
-    parser.add_argument("names", nargs="*", metavar="NAME", help=f"any of {', '.join(FMUS)} (default: all)")
+    every = [*FMUS, *NATIVE_FMUS]
+    parser.add_argument("names", nargs="*", metavar="NAME", help=f"any of {', '.join(every)} (default: all; "
+                        "the native ones only where there is a C compiler)")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder (default build/fmus)")
     parser.add_argument("--clean", action="store_true", help="rebuild every FMU named, even if up to date")
     args = parser.parse_args(argv)
-    unknown = [n for n in args.names if n not in FMUS]
+    unknown = [n for n in args.names if n not in every]
     if unknown:
-        known = ", ".join(FMUS)
+        known = ", ".join(every)
         print(f"build_fmu: unknown FMU {', '.join(unknown)}; expected any of {known}", file=sys.stderr)
         return 2
+    names = args.names or every
+    if not args.names and not native_build.compiler_available():
+        print("build_fmu: no C compiler (cc or $CC): the native FMUs are not built", file=sys.stderr)
+        names = list(FMUS)
     if args.clean:
-        for name in args.names or FMUS:
+        for name in names:
             (args.out / f".{name}.fmu.key").unlink(missing_ok=True)
     try:
-        build(args.names or list(FMUS), args.out, clean=args.clean)
+        build(names, args.out, clean=args.clean)
     except BuildError as exc:
         print(f"build_fmu: {exc}", file=sys.stderr)
         return 1

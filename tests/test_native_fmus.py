@@ -176,6 +176,20 @@ def test_the_variables_are_the_twins(native_fmus, built_fmus, name):
     assert len(_variables(ours)) >= 22
 
 
+def test_build_fmu_builds_a_native_fmu_and_its_twin(tmp_path):
+    """`python build_fmu.py WMRPlantNative`: the twin is built first, the native FMU from it; a
+    second call finds both up to date."""
+    import build_fmu
+
+    lines: list[str] = []
+    paths = build_fmu.build(["WMRPlantNative"], tmp_path, log=lines.append)
+    assert [p.name for p in paths] == ["WMRPlantNative.fmu"] and (tmp_path / "WMRPlant.fmu").exists()
+    assert validate_fmu(str(paths[0])) == []
+    lines.clear()
+    build_fmu.build(["WMRPlantNative"], tmp_path, log=lines.append)
+    assert all("up to date" in line for line in lines) and len(lines) == 2, lines
+
+
 # -- the robot -------------------------------------------------------------------------------------
 def test_robot_equals_the_python_robot_bitwise_over_the_paper_run(native_fmus, paper_run):
     """The paper's 50 s with the torques and disturbances of the paper's run: the native robot's

@@ -372,6 +372,11 @@ def _run(command: Sequence[str], what: str, cwd: Path | None = None) -> str:
     return done.stdout + done.stderr
 
 
+def compiler_available() -> bool:
+    """Whether there is a C compiler to build the native FMUs with."""
+    return bool(os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc"))
+
+
 def compiler() -> str:
     """The system C compiler: $CC, else cc."""
     cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
