@@ -24,6 +24,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cosim.engine import make_reference
+from cosim.scenario.format import load_scenario
 from fmu_controller.config import MHHinfConfig
 from fmu_controller.linearisation import ErrorModel, state_matrix
 from fmu_controller.lmi import HinfLMI, LMIData, LMISolution, unpack
@@ -181,11 +183,63 @@ def test_eight_reference_equal_python(lib, a: tuple[float, float, float]) -> Non
         )
 
 
+REFERENCE_SCENARIOS = [
+    "reference_circle",
+    "reference_polyline",
+    "reference_waypoints",
+    "reference_waypoints_scaled",
+]
+
+
+@pytest.mark.parametrize("scenario", REFERENCE_SCENARIOS)
+def test_other_references_equal_python(lib, scenario: str) -> None:
+    """Circle in closed form; polyline and waypoints in the prepared piecewise form; the last
+    time-scaled along the path (prepared pieces of the time map): ξ_d, u_d bitwise."""
+    sc = load_scenario(SCENARIOS / f"{scenario}.toml")
+    ref = make_reference(sc.reference, sc.controller.model)
+    core = _scenario_core(lib, scenario)
+    times = np.concatenate(
+        [np.arange(0.0, 1.3 * sc.stop_time, 0.05), np.random.default_rng(0).uniform(0, 2 * sc.stop_time, 200)]
+    )
+    for t in times:
+        xi_d, u_d = core.reference_at(float(t))
+        want_xi, want_u = ref.at(float(t))
+        assert np.array_equal(xi_d, want_xi) and np.array_equal(u_d, want_u), (
+            t,
+            xi_d - want_xi,
+            u_d - want_u,
+        )
+
+
+def test_reference_string_refused_with_reason(lib) -> None:
+    for text, why in [
+        ("{", "not a JSON object"),
+        ('{"kind": "spiral"}', "kind must be"),
+        ('{"kind": "circle", "radius": -1, "speed": 1}', "radius must be a positive"),
+        (
+            '{"kind": "polyline", "points": [[0, 0], [1, 0]], "speed": 1, "turn_distance": 0.1}',
+            "piecewise form",
+        ),
+        ('{"kind": "eight", "a1": 2, "a2": 0.5, "a3": 7, "time_scale": {"factor": 0.5}}', "factor"),
+    ]:
+        with pytest.raises(binding.NativeError, match=f"parameter reference: .*{why}"):
+            _core(lib, reference=text)
+
+
 # -- (c) Algorithm 1 ------------------------------------------------------------------------------------
+def _scenario_core(lib, scenario: str) -> binding.NativeCore:
+    """The core with the scenario's controller configuration, model and reference."""
+    sc = load_scenario(SCENARIOS / f"{scenario}.toml")
+    spec = sc.reference
+    definition = spec.definition if spec.definition is not None else spec.plain()
+    reference = binding.native_reference(definition, sc.controller.model)
+    return binding.NativeCore(lib, sc.controller.config, sc.controller.model, reference=reference)
+
+
 def _compare(lib, scenario: str) -> tuple[float, float, list[tuple]]:
     """Same status, solves, ξ_d at every point; γ, ε, the Lyapunov ratio close. Returns the largest
     torque difference before and from the first instant where Python's solves went to Clarabel."""
-    core = _core(lib)
+    core = _scenario_core(lib, scenario)
     rows = binding.python_run(SCENARIOS / f"{scenario}.toml", core)
     before = after = 0.0
     handed_over = False
@@ -238,6 +292,14 @@ def test_fault_runs_equal_python(lib, scenario: str) -> None:
         assert verdicts["infeasible"] == 22 and verdicts["checked_iterate"] == 0
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", REFERENCE_SCENARIOS)
+def test_reference_runs_equal_python(lib, scenario: str) -> None:
+    before, after, rows = _compare(lib, scenario)
+    rows.pop()
+    assert max(before, after) <= TAU_BOUND.get(scenario, 1e-8), (before, after)
+
+
 #: Where Python hands an instance that sdp_ipm does not solve to Clarabel (measured: 28 instants
 #: of fault_disturbance_2x, 55 of fault_disturbance_5x, all of them (31) with (12e) and r at its
 #: relaxed bound, sdp_ipm stopping with a numerical failure or at its iteration limit), the core
@@ -278,12 +340,22 @@ def test_state_round_trip_continues_bitwise(lib, paper_rows) -> None:
         other.set_state(bad)
 
 
-@pytest.mark.slow
-def test_sanitiser_build_paper_run(tmp_path: Path, paper_rows) -> None:
+def _sanitised(
+    tmp_path: Path, rows: list[tuple], reference: str | None = None
+) -> subprocess.CompletedProcess:
+    traj = tmp_path / "trajectory.txt"
+    traj.write_text("".join(" ".join(f"{v:.17g}" for v in (t, *xi)) + "\n" for t, xi, *_ in rows))
+    cmd = ["sh", str(REPO / "fmus/native/sanitize_core.sh"), str(traj), *([reference] if reference else [])]
+    return subprocess.run(cmd, capture_output=True, text=True, check=False)
+
+
+@pytest.fixture(scope="module")
+def sanitiser(tmp_path_factory: pytest.TempPathFactory) -> None:
     if shutil.which("cc") is None:
         pytest.skip("no C compiler")
+    tmp = tmp_path_factory.mktemp("asan_probe")
     probe = subprocess.run(
-        ["cc", "-fsanitize=address,undefined", "-x", "c", "-", "-o", str(tmp_path / "probe")],
+        ["cc", "-fsanitize=address,undefined", "-x", "c", "-", "-o", str(tmp / "probe")],
         input="int main(void){return 0;}",
         capture_output=True,
         text=True,
@@ -291,16 +363,25 @@ def test_sanitiser_build_paper_run(tmp_path: Path, paper_rows) -> None:
     )
     if probe.returncode != 0:
         pytest.skip("the compiler has no AddressSanitizer/UBSan")
-    traj = tmp_path / "paper_fig4.txt"
-    traj.write_text("".join(" ".join(f"{v:.17g}" for v in (t, *xi)) + "\n" for t, xi, *_ in paper_rows))
-    proc = subprocess.run(
-        ["sh", str(REPO / "fmus/native/sanitize_core.sh"), str(traj)],
-        capture_output=True,
-        text=True,
-        check=False,
-    )
+
+
+@pytest.mark.slow
+def test_sanitiser_build_paper_run(tmp_path: Path, paper_rows, sanitiser) -> None:
+    """ASan + UBSan (leaks included): the paper's 250 instants, then the state round trip."""
+    proc = _sanitised(tmp_path, paper_rows)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "251 points, no report" in proc.stdout
+
+
+@pytest.mark.slow
+def test_sanitiser_build_time_scaled_waypoints(tmp_path: Path, sanitiser) -> None:
+    """The JSON reader, the piecewise form, the time map and the heading cache under ASan + UBSan."""
+    sc = load_scenario(SCENARIOS / "reference_waypoints_scaled.toml")
+    reference = binding.native_reference(sc.reference.definition or sc.reference.plain(), sc.controller.model)
+    rows = binding.python_run(SCENARIOS / "reference_waypoints_scaled.toml")
+    proc = _sanitised(tmp_path, rows, reference)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert f"{len(rows)} points, no report" in proc.stdout
 
 
 @pytest.mark.parametrize(

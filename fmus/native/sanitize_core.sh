@@ -2,10 +2,11 @@
 # Build the native controller core with AddressSanitizer and UBSan and run it on a measured
 # trajectory (default: the paper's run, recorded by the Python engine), failing on any report.
 #
-#   fmus/native/sanitize_core.sh [trajectory.txt]
+#   fmus/native/sanitize_core.sh [trajectory.txt [reference]]
 #
 # trajectory.txt: lines "t x y phi v omega"; without it, it is recorded first with
-# /work/venv/bin/python (or $PYTHON) from scenarios/paper_fig4.toml.
+# /work/venv/bin/python (or $PYTHON) from scenarios/paper_fig4.toml. reference: the String
+# parameter "reference" (default: the eight).
 set -eu
 here=$(cd "$(dirname "$0")" && pwd)
 repo=$(cd "$here/../.." && pwd)
@@ -24,5 +25,5 @@ if [ -z "$traj" ]; then
         scenarios/paper_fig4.toml "$traj")
 fi
 ASAN_OPTIONS=detect_leaks=1:abort_on_error=0:exitcode=99 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
-    "$out/drive_core" < "$traj" > "$out/out.txt"
+    "$out/drive_core" ${2:+"$2"} < "$traj" > "$out/out.txt"
 echo "sanitised run: $(wc -l < "$out/out.txt") points, no report"

@@ -388,3 +388,49 @@ def _verdicts(self: NativeCore) -> dict[str, int]:
 
 
 NativeCore.verdicts = _verdicts  # type: ignore[attr-defined]
+
+
+def native_reference(definition: dict, robot: object) -> str:
+    """The ``reference`` string for the native core from a references/library.py definition.
+
+    "eight" and "circle" pass as they are (the core evaluates them in closed form); "polyline"
+    and "waypoints" become the "piecewise" form (references.paths.PiecewisePolynomial: starts,
+    end, closed, ascending coefficients), which the core evaluates; a time scale keeps its
+    factor, and an along-path profile gets its prepared "pieces" (the σ, ρ, ρ', ρ'' PPoly of
+    references.time_scaling.TimeMap). ``robot``: RobotParameters (u_d is not part of the form).
+    """
+    import json
+
+    from references.library import base_reference
+    from references.time_scaling import TimeMap, profile_from
+
+    plain = {k: v for k, v in definition.items() if k != "time_scale"}
+    if plain.get("kind") in ("eight", "circle"):
+        out: dict = dict(plain)
+    else:
+        curve = base_reference(plain, robot).curve  # type: ignore[attr-defined]
+        out = {
+            "kind": "piecewise",
+            "starts": [float(s) for s in curve.starts],
+            "end": float(curve.end),
+            "closed": bool(curve.closed),
+            "coefficients": curve._coef[0].tolist(),
+        }
+    scale = definition.get("time_scale")
+    if scale is not None:
+        factor = float(scale.get("factor", 1.0))
+        ts: dict = {"factor": factor}
+        if "knots" in scale:
+            tm = TimeMap(factor, profile_from(scale["knots"], scale["rates"]))
+            xs = [p.x for p in tm._pieces]
+            if any(not np.array_equal(x, xs[0]) for x in xs):
+                raise ValueError("the pieces of the time map have different breakpoints")
+            ts["pieces"] = {
+                "x": [float(v) for v in xs[0]],
+                "end": tm._end,
+                "sigma_end": tm._sigma_end,
+                "rate_end": tm._rate_end,
+                "c": [p.c[::-1, :].T.tolist() for p in tm._pieces],
+            }
+        out["time_scale"] = ts
+    return json.dumps(out, separators=(",", ":"))

@@ -1,7 +1,8 @@
 /* A command-line driver of the controller core, for the sanitiser build
  * (fmus/native/sanitize_core.sh, tests/test_native_core.py).
  *
- * Reads lines "t x y phi v omega" (a measured trajectory, SI units) from stdin, evaluates the
+ * Usage: drive_core [reference] < trajectory.txt (reference: the String parameter, default the
+ * eight). Reads lines "t x y phi v omega" (a measured trajectory, SI units) from stdin, evaluates the
  * controller with the default configuration at each, and prints one line per point:
  * "t status tau1 tau2 gamma eps solves iterations" (%.17g). After the last point it saves the
  * state, resets, restores the state and evaluates the last point again, which must give the
@@ -13,11 +14,12 @@
 
 #include "mhhinf.h"
 
-int main(void) {
+int main(int argc, char **argv) {
     mh_config cfg;
     mh_controller *c = NULL;
     char msg[256];
     mh_config_default(&cfg);
+    if (argc > 1) cfg.reference = argv[1]; /* the reference string parameter */
     if (mh_create(&cfg, &c, msg, sizeof msg) != MH_OK) {
         fprintf(stderr, "mh_create: %s\n", msg);
         return 1;

@@ -26,19 +26,12 @@
 
 #include "lmi_data.h"
 #include "sdp_ipm.c"
+#include "reference.c"
 
-#define MH_PI 3.14159265358979323846
 #define MH_TIME_TOL 1e-9      /* plant_models.timing.TIME_TOL */
 #define MH_U_MAX_FLOOR 1e-3   /* fmu_controller.mh_hinf.U_MAX_FLOOR [N.m] */
 #define MH_STATE_SIZE 43
 #define MH_MAX_GRID 100000
-
-enum { REF_EIGHT = 0 };
-
-typedef struct {
-    int kind;
-    double a1, a2, a3;
-} mh_reference;
 
 /* One problem of lmi_data.h with its parameter-dependent values evaluated. */
 typedef struct {
@@ -90,86 +83,8 @@ static int mh_same_instant(double a, double b) {
     return fabs(a - b) <= MH_TIME_TOL * fmax(1.0, lo);
 }
 
-/* np.mod(x, y) for y > 0 (the sign of the divisor, as Python) */
-static double mh_mod(double x, double y) {
-    double m = fmod(x, y);
-    if (m != 0.0) {
-        if ((y < 0) != (m < 0)) m += y;
-    } else {
-        m = copysign(0.0, y);
-    }
-    return m;
-}
-
 /* references.flat.wrap_angle: to (−π, π] */
 static double mh_wrap(double a) { return MH_PI - mh_mod(MH_PI - a, 2.0 * MH_PI); }
-
-static void mh_msg(char *msg, size_t len, const char *text) {
-    if (msg && len) {
-        strncpy(msg, text, len - 1);
-        msg[len - 1] = '\0';
-    }
-}
-
-/* ---- the reference of (33) ---------------------------------------------------------------- */
-
-/* Flat outputs and their derivatives (rows x, ẋ, ẍ, x⃛) at t (EightReference.flat_outputs). */
-static void mh_flat(const mh_reference *r, double t, double x[4], double y[4]) {
-    double wx = 1.0 / r->a3, wy = 1.0 / (2.0 * r->a3);
-    double sx = sin(wx * t), cx = cos(wx * t), sy = sin(wy * t), cy = cos(wy * t);
-    double a1 = r->a1, a2 = r->a2;
-    x[0] = a1 * sx;
-    x[1] = a1 * wx * cx;
-    x[2] = -a1 * pow(wx, 2.0) * sx;
-    x[3] = -a1 * pow(wx, 3.0) * cx;
-    y[0] = a2 * sy;
-    y[1] = a2 * wy * cy;
-    y[2] = -a2 * pow(wy, 2.0) * sy;
-    y[3] = -a2 * pow(wy, 3.0) * cy;
-}
-
-/* The number of turns n with φ_d = atan2(ẏ, ẋ) + 2πn continuous from t = 0 (the branch
- * FlatReference.sample picks from its unwrapped heading grid). For the eight, with
- * θ = t/(2 a3): ẋ ∝ cos 2θ, ẏ ∝ cos θ, and the continuous heading stays in (π/2, 3π/2) while
- * ẋ < 0 (n = 1 where atan2 < 0, also right at the cut φ = π, which Python's guide also puts at
- * +π), and in (3π/2, 5π/2) − 2π(1 − n) while ẋ ≥ 0: n = 1 for θ mod 2π in (π/2, 3π/2) (there
- * θ is away from the cut: ẋ ≥ 0 only for θ mod 2π within π/4 of 0 or π). */
-static double mh_turns(const mh_reference *r, double t, double dx, double raw) {
-    if (dx < 0.0) return raw < 0.0 ? 1.0 : 0.0;
-    double theta = mh_mod(t / (2.0 * r->a3), 2.0 * MH_PI);
-    return (theta > 0.5 * MH_PI && theta < 1.5 * MH_PI) ? 1.0 : 0.0;
-}
-
-/* ξ_d (5,), u_d (2,) of (33) at t ≥ 0 (FlatReference.sample). 0, or 1 with msg. */
-static int mh_reference_eval(const mh_controller *c, double t, double xi_d[5], double u_d[2], char *msg,
-                             size_t len) {
-    double x[4], y[4];
-    if (!(t >= 0.0) || !isfinite(t)) {
-        mh_msg(msg, len, "reference times must be finite and non-negative");
-        return 1;
-    }
-    mh_flat(&c->ref, t, x, y);
-    double dx = x[1], ddx = x[2], dddx = x[3], dy = y[1], ddy = y[2], dddy = y[3];
-    double speed2 = dx * dx + dy * dy;
-    if (!(speed2 > 0.0)) {
-        mh_msg(msg, len, "the reference stops (v_d = 0): flatness (33) is singular there");
-        return 1;
-    }
-    double v_d = sqrt(speed2);
-    double cross = dx * ddy - ddx * dy, dot_ = dx * ddx + dy * ddy;
-    double omega_d = cross / speed2, dv_d = dot_ / v_d;
-    double domega_d = (dx * dddy - dddx * dy) / speed2 - 2.0 * cross * dot_ / (speed2 * speed2);
-    double s1 = dv_d / c->beta[0], s2 = domega_d / c->beta[1];
-    u_d[0] = (s1 + s2) / 2.0;
-    u_d[1] = (s1 - s2) / 2.0;
-    double raw = atan2(dy, dx);
-    xi_d[0] = x[0];
-    xi_d[1] = y[0];
-    xi_d[2] = raw + 2.0 * MH_PI * mh_turns(&c->ref, t, dx, raw);
-    xi_d[3] = v_d;
-    xi_d[4] = omega_d;
-    return 0;
-}
 
 /* ---- the linearisation (8) and the LMI data ------------------------------------------------- */
 
@@ -636,15 +551,15 @@ static int mh_bad(char *msg, size_t len, const char *name, const char *expected,
     return MH_BAD_PARAMETER;
 }
 
-/* The reference of cfg (the eight unless cfg->reference holds another definition). */
+/* The reference of cfg (reference.c); MH_BAD_PARAMETER with msg if refused. */
 static int mh_reference_parse(const mh_config *cfg, mh_reference *ref, char *msg, size_t len) {
-    ref->kind = REF_EIGHT;
-    ref->a1 = cfg->a1;
-    ref->a2 = cfg->a2;
-    ref->a3 = cfg->a3;
-    if (cfg->reference == NULL || cfg->reference[0] == '\0') return MH_OK;
-    mh_msg(msg, len, "parameter reference: only the eight (an empty reference) is supported by this core");
-    return MH_BAD_PARAMETER;
+    return mh_ref_parse(cfg->a1, cfg->a2, cfg->a3, cfg->reference, ref, msg, len) ? MH_BAD_PARAMETER : MH_OK;
+}
+
+/* ξ_d, u_d at t for the controller (its reference's heading cache filled on the way) */
+static int mh_reference_eval(const mh_controller *c, double t, double xi_d[5], double u_d[2], char *msg, size_t len) {
+    mh_controller *mc = (mh_controller *)c; /* the cache only: c is never a const object */
+    return mh_ref_eval(&mc->ref, c->beta, t, xi_d, u_d, msg, len);
 }
 
 int mh_config_check(const mh_config *cfg, char *msg, size_t len) {
@@ -668,7 +583,9 @@ int mh_config_check(const mh_config *cfg, char *msg, size_t len) {
     if (!isfinite(cfg->start_time) || cfg->start_time < 0)
         return mh_bad(msg, len, "start_time", "a finite time >= 0", cfg->start_time);
     mh_reference ref;
-    return mh_reference_parse(cfg, &ref, msg, len);
+    int rc = mh_reference_parse(cfg, &ref, msg, len);
+    if (rc == MH_OK) mh_ref_free(&ref);
+    return rc;
 }
 
 int mh_create(const mh_config *cfg, mh_controller **out, char *msg, size_t len) {
@@ -693,7 +610,11 @@ int mh_create(const mh_config *cfg, mh_controller **out, char *msg, size_t len) 
         memcpy(c->reference_text, cfg->reference, n + 1);
         c->cfg.reference = c->reference_text;
     }
-    mh_reference_parse(&c->cfg, &c->ref, msg, len);
+    if (mh_reference_parse(&c->cfg, &c->ref, msg, len) != MH_OK) {
+        free(c->reference_text);
+        free(c);
+        return MH_BAD_PARAMETER;
+    }
     c->beta[0] = 1.0 / (cfg->b * cfg->m);
     c->beta[1] = cfg->l / (cfg->b * cfg->I);
     c->beta[2] = 1.0 / cfg->m;
@@ -720,6 +641,7 @@ int mh_create(const mh_config *cfg, mh_controller **out, char *msg, size_t len) 
 void mh_free(mh_controller *c) {
     if (!c) return;
     for (int f = 0; f < 4; f++) mh_form_free(&c->forms[f]);
+    mh_ref_free(&c->ref);
     free(c->reference_text);
     free(c);
 }
