@@ -131,6 +131,21 @@ def cmd_export_ssp(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_export_osp(args: argparse.Namespace) -> int:
+    from cosim.export.osp import export_osp
+    from cosim.export.ssp import export_fmus
+    from cosim.fmu_build import build_for_command
+
+    scenario = load_scenario(args.scenario)
+    build_for_command(export_fmus(scenario), args.fmu_dir, True, RunError)
+    try:
+        path = export_osp(scenario, args.fmu_dir, args.output, args.controller_step)
+    except (ValueError, FileExistsError) as exc:
+        raise ScenarioError(f"{scenario.path}: cannot be exported as an OSP system structure: {exc}") from exc
+    print(f"wrote {path}")
+    return EXIT_OK
+
+
 def cmd_reference(args: argparse.Namespace) -> int:
     from cosim.reference_check import check_lines, write_reference_figure
 
@@ -205,6 +220,20 @@ def build_parser() -> argparse.ArgumentParser:
     ssp.add_argument("-o", "--output", type=Path, required=True, help="the .ssp file to write")
     ssp.add_argument("--fmu-dir", type=Path, default=DEFAULT_FMU_DIR, help="as for run")
     ssp.set_defaults(func=cmd_export_ssp, quiet=True)
+    osp = sub.add_parser(
+        "export-osp",
+        help="write the scenario's co-simulation as an OSP system structure (OspSystemStructure.xml and "
+        "its FMUs, for libcosim)",
+    )
+    osp.add_argument("scenario", type=Path, metavar="SCENARIO", help="scenario TOML file")
+    osp.add_argument("-o", "--output", type=Path, required=True, help="the folder to write (new or empty)")
+    osp.add_argument("--fmu-dir", type=Path, default=DEFAULT_FMU_DIR, help="as for run")
+    osp.add_argument(
+        "--controller-step", type=float, default=None, metavar="S",
+        help="the controller's step [s], a multiple of the scenario's step (default: the scenario's "
+        "step, for a master that reads outputs before it sets inputs, as libcosim does)",
+    )
+    osp.set_defaults(func=cmd_export_osp, quiet=True)
     ref = sub.add_parser(
         "reference",
         help="check the scenario's reference (|u_d| against tau_max, lowest speed, curvature, time scale) "

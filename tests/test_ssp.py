@@ -375,3 +375,28 @@ def test_paper_scenario_in_ecos_follows_the_fmpy_master(fmu_dir: Path, tmp_path:
         np.testing.assert_allclose(a[:2], b[:2], atol=1.5e-6, err_msg=var)
         difference = np.max(np.abs(a - b))
         assert difference < bound, f"{var}: max |Ecos - fmpy| = {difference:.3g} m"
+
+
+def test_export_osp_command_writes_a_structure_or_refuses_in_one_line(
+    fmu_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from cosim.cli import main
+
+    scenario = SCENARIOS / "paper_fig4.toml"
+    out = tmp_path / "osp"
+    assert main(["export-osp", str(scenario), "-o", str(out), "--fmu-dir", str(fmu_dir)]) == 0
+    root = ET.parse(out / "OspSystemStructure.xml").getroot()
+    osp = "{http://opensimulationplatform.com/MSMI/OSPSystemStructure}"
+    steps = {s.get("name"): float(s.get("stepSize", "nan")) for s in root.iter(f"{osp}Simulator")}
+    assert steps == {"plant": STEP, "controller": STEP, "plant_w1": STEP, "plant_w2": STEP}
+    assert float(root.findtext(f"{osp}BaseStepSize", "nan")) == STEP
+    held = tmp_path / "held"
+    assert main(["export-osp", str(scenario), "-o", str(held), "--fmu-dir", str(fmu_dir),
+                 "--controller-step", "0.2"]) == 0
+    steps = {s.get("name"): float(s.get("stepSize", "nan")) for s in ET.parse(held / "OspSystemStructure.xml")
+             .getroot().iter(f"{osp}Simulator")}
+    assert steps["controller"] == 0.2 and steps["plant"] == STEP
+    capsys.readouterr()
+    assert main(["export-osp", str(scenario), "-o", str(out), "--fmu-dir", str(fmu_dir)]) == 2  # not empty
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "paper_fig4.toml" in err[0] and "is not empty" in err[0]
