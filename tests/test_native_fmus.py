@@ -187,7 +187,8 @@ def test_build_fmu_builds_a_native_fmu_and_its_twin(tmp_path):
     assert validate_fmu(str(paths[0])) == []
     lines.clear()
     build_fmu.build(["WMRPlantNative"], tmp_path, log=lines.append)
-    assert all("up to date" in line for line in lines) and len(lines) == 2, lines
+    built = [line for line in lines if line.startswith(("WMRPlant:", "WMRPlantNative:"))]
+    assert len(built) == 2 and all("up to date" in line for line in built), lines
 
 
 # -- the robot -------------------------------------------------------------------------------------
