@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from cosim.engine import ReferenceColumns, make_reference
 from cosim.scenario.format import load_scenario
@@ -332,3 +334,81 @@ def test_plans_are_kept_by_phase_only_for_a_short_period() -> None:
     execution.run(21.0)
     assert points == {"S": list(range(0, 2100, 101)), "C": list(range(0, 2100, 103))}
     assert not execution._by_phase and len(execution._plans) == 4  # both, S, C, neither
+
+
+def _random_system(data) -> tuple[dict, list, list, dict]:
+    """Slaves S0 … with random inputs, outputs, declared dependencies and steps, and random
+    connections (each input fed at most once): (members, connections, recorded, steps taken)."""
+    from hypothesis import strategies as st
+
+    from cosim.master.execution import Connection, Member
+
+    n = data.draw(st.integers(2, 4))
+    steps = dict.fromkeys(range(n), 0)
+    members, outputs = {}, []
+    for i in range(n):
+        inputs = [f"u{j}" for j in range(data.draw(st.integers(0, 2)))]
+        declared = {}
+        for k in range(data.draw(st.integers(1, 3))):
+            deps = data.draw(st.one_of(st.none(), st.lists(st.sampled_from(inputs), unique=True)) if inputs
+                             else st.just(()))
+            weight = 0.5 + k
+
+            def f(u, i=i, deps=deps, weight=weight):  # depends on exactly what it declares
+                used = u if deps is None else {d: u[d] for d in deps}
+                return weight * sum(used.values()) + steps[i] + 0.25 * i
+
+            declared[f"y{k}"] = (f, deps)
+        slave = FakeSlave(f"S{i}", inputs, declared)
+        slave.do_step = lambda t, h, i=i: steps.__setitem__(i, steps[i] + 1) or 0
+        members[f"S{i}"] = Member(slave, data.draw(st.sampled_from([1, 1, 2, 3])))
+        outputs += [(f"S{i}", y) for y in declared]
+    connections = []
+    for name, m in members.items():
+        for u in m.slave.names("input"):
+            if data.draw(st.booleans()):
+                source, y = data.draw(st.sampled_from([o for o in outputs if o[0] != name]))
+                connections.append(Connection(source, y, name, u))
+    recorded = [(name, v) for name, m in members.items() for v in m.slave.variables]
+    return members, connections, recorded, steps
+
+
+@settings(max_examples=150, deadline=None)
+@given(data=st.data())
+def test_every_output_a_plan_reads_keeps_its_value_for_the_rest_of_the_point(data) -> None:
+    """Why a plan marks every output it reads at a level as read (the filter on "depends on no
+    input written at this level or a later one" never removed one, so it was dropped): in every
+    plan of random systems, no output read at a level depends on an input of its slave that a
+    read at that level or a later one writes. And with every slave due at every point, the
+    recorded values are those of a master that settles all connections before recording."""
+    from cosim.master.execution import Execution, output_dependencies
+
+    members, connections, recorded, steps = _random_system(data)
+    try:
+        execution = Execution(0.1, members, connections, {}, recorded)
+    except ValueError as exc:  # an algebraic loop
+        assert "algebraic loop" in str(exc)
+        return
+    depends = {name: output_dependencies(m.slave) for name, m in members.items()}
+    for n in range(math.lcm(*(m.every for m in members.values()))):
+        plan = execution._plan(n)
+        for i, level in enumerate(plan.levels):
+            for read in level:
+                written = {key[1] for rest in plan.levels[i:] for r in rest for _, key, *_ in r.feeds
+                           if key[0] == read.name}
+                for output in read.outputs:
+                    assert depends[read.name][output].isdisjoint(written), (n, read.name, output)
+    if any(m.every != 1 for m in members.values()):
+        return
+    rows: list = []
+    execution.run(0.3, [rows.append])
+    steps.update(dict.fromkeys(steps, 0))
+    want = []
+    for _ in range(4):  # settle: as many passes as there are connections, then record and step
+        for _ in range(len(connections) + 1):
+            for c in connections:
+                members[c.target].slave.inputs[c.input] = members[c.source].slave.get([c.output])[0]
+        want.append([members[name].slave.get([v])[0] for name, v in recorded])
+        for i in steps:
+            steps[i] += 1
+    assert [row[1:] for row in rows] == want

@@ -323,7 +323,10 @@ class Execution:
                     self._feed(outputs.index(c.output), c.target, c.input) for c in conns if c.target in due
                 ]
                 reads.append(_Read(source, outputs, frozenset().union(*(deps[o] for o in outputs)), feeds))
-                read |= {(source, o) for o in outputs if deps[o].isdisjoint(later)}
+                # none of these outputs can change later at this point: a connection's output depends
+                # only on inputs written at earlier levels (dependency_levels), the others were taken
+                # only if they depend on none written at this level or a later one
+                read |= {(source, o) for o in outputs}
             levels.append(reads)
         final = []
         for name in self.members:
