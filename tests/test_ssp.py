@@ -57,6 +57,8 @@ STOP = 10.0  # s, the SSD tests' runs
 STEP = 0.01  # s, Ecos' one step for plant and controller
 #: Max |Ecos − fmpy| of the plant's x and y [m] over the paper's 50 s (measured 3.47e-3, 3.15e-3).
 BOUND = {"x": 4.0e-3, "y": 4.0e-3}
+#: ... [m] against the paper's run as it is (controller step 0.2 s; measured 22.03e-3, 14.22e-3).
+AS_IS_BOUND = {"x": 23.0e-3, "y": 15.0e-3}
 #: Ecos prints 6 decimals: |Ecos − fmpy| of a value both compute alike is at most 5e-7.
 PRINTED = 5.0e-7
 
@@ -369,12 +371,16 @@ def test_paper_scenario_in_ecos_follows_the_fmpy_master(fmu_dir: Path, tmp_path:
         amplitude = {"w1": 32.04, "w2": 18.50}[var]
         assert np.max(np.abs(b)) > 0.99 * amplitude  # the disturbance acts, 15 s ≤ t ≤ 20 s
         np.testing.assert_allclose(a, b, rtol=0, atol=PRINTED * (1 + 1e-9), err_msg=var)
+    as_is = fmpy_run(scenario, fmu_dir)  # the paper's run: the controller at its 0.2 s
     for var, bound in BOUND.items():
         a, b = np.asarray(ecos[f"plant::{var}"], dtype=float), fmpy[f"plant.{var}"]
         # Same ξ(0) (the parameter set applied) and the same first step, before the delay tells.
         np.testing.assert_allclose(a[:2], b[:2], atol=1.5e-6, err_msg=var)
         difference = np.max(np.abs(a - b))
         assert difference < bound, f"{var}: max |Ecos - fmpy| = {difference:.3g} m"
+        # docs/import_guide.md's table: 22.0 mm / 14.2 mm from the paper's own run
+        apart = np.max(np.abs(a - as_is[f"plant.{var}"]))
+        assert apart < AS_IS_BOUND[var], f"{var}: max |Ecos - paper run| = {apart:.3g} m"
 
 
 def test_export_osp_command_writes_a_structure_or_refuses_in_one_line(
