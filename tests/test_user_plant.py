@@ -137,3 +137,22 @@ def test_the_ssp_export_gives_the_users_robot_its_own_parameters(
     own = {n for n, kind in fmu_variables_of(scenario.plant.fmu).items() if kind in ("parameter", "tunable")}
     assert set(values) <= own and "integration_step" not in values
     assert values["c_v"] == 1.5 and {"x0", "y0", "phi0", "v0", "omega0"} <= set(values)
+
+
+def test_the_robot_fmus_description_is_read_once_at_load(example: Path, monkeypatch: pytest.MonkeyPatch):
+    """Loading a scenario with ``[plant] fmu`` reads that FMU's modelDescription.xml once: the
+    loader's check of the interface and the wiring's names share it."""
+    import fmpy
+
+    read = fmpy.read_model_description
+    paths: list[str] = []
+
+    def counting(filename, *args, **kwargs):
+        paths.append(str(filename))
+        return read(filename, *args, **kwargs)
+
+    monkeypatch.setattr(fmpy, "read_model_description", counting)
+    scenario = load_scenario(example)
+    assert scenario.plant.fmu is not None
+    assert paths.count(str(scenario.plant.fmu)) == 1, paths
+    assert scenario.plant.fmu_variables["tau1"] == "input" and scenario.plant.fmu_variables["x"] == "output"

@@ -71,6 +71,7 @@ class PlantSpec:
         initial: the initial state.
         fmu: a robot FMU of the user's that replaces WMRPlant.fmu (``[plant] fmu``), or None.
         fmu_parameters: values of that FMU's own parameters (``[plant.parameters]``).
+        fmu_variables: {variable: causality} of that FMU, as read once at load (empty without one).
     """
 
     robot: RobotParameters
@@ -78,6 +79,7 @@ class PlantSpec:
     initial: InitialState
     fmu: Path | None = None
     fmu_parameters: dict[str, float] = field(default_factory=dict)
+    fmu_variables: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -188,11 +190,11 @@ class Scenario:
 PLANT_FMU_PARAMETERS: tuple[str, ...] = ("m", "I", "b", "l", "tau_max", "integration_step")
 
 
-def _read_plant_fmu(tab: Table) -> tuple[Path | None, dict[str, float]]:
-    """``[plant] fmu``: the user's robot FMU, checked against :data:`PLANT_INTERFACE`, and the
-    values of its own parameters, ``[plant.parameters]``."""
+def _read_plant_fmu(tab: Table) -> tuple[Path | None, dict[str, float], dict[str, str]]:
+    """``[plant] fmu``: the user's robot FMU, checked against :data:`PLANT_INTERFACE`, the
+    values of its own parameters, ``[plant.parameters]``, and its {variable: causality}."""
     if not tab.has("fmu"):
-        return None, {}
+        return None, {}, {}
     path = (tab.path.parent / tab.string("fmu")).resolve()
     variables = fmu_variables(tab, "fmu", path)
     missing = missing_plant_variables(variables)
@@ -212,11 +214,11 @@ def _read_plant_fmu(tab: Table) -> tuple[Path | None, dict[str, float]]:
             raise own.error(key, expected, describe(key))
         values[key] = own.number(key)
     own.finish()
-    return path, values
+    return path, values, variables
 
 
 def _read_plant(tab: Table, base_step: float) -> PlantSpec:
-    fmu, fmu_parameters = _read_plant_fmu(tab)
+    fmu, fmu_parameters, fmu_variables = _read_plant_fmu(tab)
     robot = tab.build(RobotParameters, **tab.positives(("m", "I", "b", "l", "tau_max"), RobotParameters()))
     h = tab.number("integration_step", min(DEFAULT_INTEGRATION_STEP, base_step), positive=True)
     if h > base_step:
@@ -226,7 +228,7 @@ def _read_plant(tab: Table, base_step: float) -> PlantSpec:
     value = init.numbers("value", 5, (0.0,) * 5)
     init.finish()
     tab.finish()
-    return PlantSpec(robot, h, InitialState(mode, value), fmu, fmu_parameters)  # type: ignore[arg-type]
+    return PlantSpec(robot, h, InitialState(mode, value), fmu, fmu_parameters, fmu_variables)  # type: ignore[arg-type]
 
 
 def _read_mh_hinf(tab: Table, plant: RobotParameters) -> MHHinfConfig:
@@ -383,7 +385,7 @@ def parse_scenario(data: dict[str, Any], path: Path) -> Scenario:
     reach = max(controller.step, config.Ts if isinstance(config, MHHinfConfig) else 0.0)
     # the controller reads the reference up to one sampling interval past the stop (13)
     reference = resolve_reference(reference, reference_tab, controller.model, stop_time + reach)
-    wiring = Wiring(root, step, stop_time, controller.kind, plant.fmu)
+    wiring = Wiring(root, step, stop_time, controller.kind, plant.fmu_variables if plant.fmu else None)
     disturbances = tuple(
         _read_disturbance(item, stop_time, step, wiring) for item in root.tables("disturbance")
     )

@@ -11,6 +11,7 @@ act on any input of any instance. Every name is checked against the FMUs' variab
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -131,11 +132,11 @@ class Wiring:
         base_step: float,
         stop_time: float,
         controller_kind: str,
-        plant_fmu: Path | None = None,
+        plant_variables: Mapping[str, str] | None = None,
     ) -> None:
         self.variables = builtin_variables(controller_kind)
-        if plant_fmu is not None:  # the user's robot FMU instead of WMRPlant (checked by the caller)
-            self.variables["plant"] = fmu_variables_of(plant_fmu)
+        if plant_variables is not None:  # the user's robot FMU instead of WMRPlant, as read and
+            self.variables["plant"] = dict(plant_variables)  # checked by the caller
         self.fmus: list[FMUSpec] = []
         for tab in root.tables("fmu"):
             self.fmus.append(self._read_fmu(tab, base_step))
