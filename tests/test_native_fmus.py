@@ -133,6 +133,7 @@ def test_native_fmu_validates_and_needs_only_libc_and_libm(native_fmus, name):
         assert f"binaries/win64/{name}.dll" in names
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", [PLANT, CONTROLLER])
 def test_sources_compile_on_their_own_warning_free(native_fmus, name, tmp_path):
     """sources/ as another tool would compile it: `cc -shared sources/<SourceFiles> -lm`, with
@@ -176,6 +177,7 @@ def test_the_variables_are_the_twins(native_fmus, built_fmus, name):
     assert len(_variables(ours)) >= 22
 
 
+@pytest.mark.slow
 def test_build_fmu_builds_a_native_fmu_and_its_twin(tmp_path):
     """`python build_fmu.py WMRPlantNative`: the twin is built first, the native FMU from it; a
     second call finds both up to date."""
@@ -563,6 +565,7 @@ def native_loop(native_fmus, paper_run) -> dict[str, np.ndarray]:
             "tau_max": np.array(scenario.controller.config.tau_max)}
 
 
+@pytest.mark.slow
 def test_closed_loop_of_both_native_fmus_has_the_python_engines_status_at_every_instant(native_loop):
     """The paper's run with no Python in either FMU: the same status bits at all 251 instants as
     the Python engine, never a torque beyond tau_max, and the same run to 1e-4 N.m / 1e-5 m (see
@@ -575,6 +578,7 @@ def test_closed_loop_of_both_native_fmus_has_the_python_engines_status_at_every_
     assert np.max(np.abs(got[:, 5:] - native_loop["torque"])) <= 1e-3
 
 
+@pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
     "measured with the core of a1c6fd3: torques differ by up to 1.2e-4 N.m and positions by 6.0e-6 m "
     "(largest near t = 1 s); already at t = 0, with the same measurement, the torque differs by 3.5e-7 "
