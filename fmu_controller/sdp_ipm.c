@@ -558,8 +558,10 @@ int sdp_ipm_solve(int n, int m, int nblocks, const int *sizes, const int *colptr
         nu += sizes[k];
     }
     if (total != m) return IPM_BAD_INPUT;
+    for (int j = 0; j < n; j++) /* colptr first: rowidx and val hold colptr[n] entries, and a */
+        if (colptr[j + 1] < colptr[j]) return IPM_BAD_INPUT; /* colptr[j] beyond it is no index */
     for (int j = 0; j < n; j++) {
-        if (!isfinite(c[j]) || colptr[j + 1] < colptr[j]) return IPM_BAD_INPUT;
+        if (!isfinite(c[j])) return IPM_BAD_INPUT;
         for (int k = colptr[j]; k < colptr[j + 1]; k++) /* rows in range, increasing in a column */
             if (rowidx[k] < 0 || rowidx[k] >= m || (k > colptr[j] && rowidx[k] <= rowidx[k - 1]) ||
                 !isfinite(val[k]))
