@@ -37,9 +37,11 @@ def scenario_metrics(
 ) -> dict:
     """metrics.json of a run: the recorded figures plus the engine's counts and timings."""
     config = scenario.controller.config
-    Ts = config.Ts if isinstance(config, MHHinfConfig) else None
+    mh = isinstance(config, MHHinfConfig)
+    Ts = config.Ts if mh else None
     windows = [(w.name, w.start, w.stop) for w in scenario.windows]
-    metrics = compute_metrics(columns, windows, scenario.plant.robot.tau_max, Ts)
+    theorem1 = {"c_weights": config.c_weights, "r_c": config.r_c} if mh else {}  # DFL: the paper's C
+    metrics = compute_metrics(columns, windows, scenario.plant.robot.tau_max, Ts, **theorem1)
     stop = scenario.stop_time
     metrics.update(
         scenario=scenario.name,

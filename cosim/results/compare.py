@@ -23,7 +23,9 @@ def _cell(metrics: Mapping[str, object], path: str, unit: str) -> str:
 
 def metrics_table(runs: Mapping[str, Mapping[str, object]], windows: Sequence[str]) -> str:
     """A Markdown table, one row per run: RMS and max position error per window, peak
-    torques, the γ range, relaxed/limited counts and the wall time."""
+    torques, the γ range, the measured gain from w to z_e and whether Theorem 1's (30) held
+    (cosim.results.metrics.theorem1_metrics; "–" for a controller without V), relaxed/limited
+    counts and the wall time."""
     columns: list[tuple[str, str, str]] = []
     for w in windows:
         columns += [
@@ -36,6 +38,8 @@ def metrics_table(runs: Mapping[str, Mapping[str, object]], windows: Sequence[st
         ("limit held", "limit_held", ""),
         ("γ min", "gamma.min", ""),
         ("γ max", "gamma.max", ""),
+        ("gain w→z_e", "theorem1.gain", ""),
+        ("(30) holds", "theorem1.holds_30", ""),
         ("steps relaxed", "steps_relaxed", ""),
         ("rows limited", "rows_limited", ""),
         ("wall time", "wall_time", " s"),

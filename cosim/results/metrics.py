@@ -21,6 +21,10 @@ TIME_TOL = 1e-9
 LIMIT_TOL = 1e-9
 """Tolerance [N·m] of the torque-limit check."""
 
+PAPER_C = (2.0, 2.0, 0.7, 0.5, 0.5)
+"""diag(C) of the performance output z_e = C x_e of Section IV, for runs whose controller has
+none of its own (DFL), so that its gain is measured with the MH-H∞ controller's output."""
+
 
 def _col(columns: Mapping[str, np.ndarray], name: str) -> np.ndarray:
     if name not in columns:
@@ -88,6 +92,75 @@ def _window_metrics(
     return out
 
 
+def _running_integral(t: np.ndarray, f: np.ndarray, held: bool) -> np.ndarray:
+    """∫_{t_0}^{t_n} f ds at every row, (n,): by the trapezoidal rule, or, for a ``held`` input
+    (constant over [t_n, t_n+1) as the master holds it), exactly as Σ f(t_i)(t_i+1 − t_i)."""
+    dt = np.diff(t)
+    parts = f[:-1] * dt if held else 0.5 * (f[:-1] + f[1:]) * dt
+    return np.concatenate([[0.0], np.cumsum(parts)])
+
+
+def theorem1_metrics(
+    columns: Mapping[str, np.ndarray], c_weights: Sequence[float], r_c: float | None
+) -> dict[str, object]:
+    """Theorem 1's dissipation inequality measured on a run.
+
+    With z_e = C x_e (C = diag(c_weights), x_e the true error of :func:`state_errors`), w the
+    robot's disturbance inputs (plant.w1 [N], plant.w2 [N·m]) and, for the MH-H∞ controller
+    (``r_c`` given), V(t_0) = x_e(t_0)ᵀ P_0 x_e(t_0) = r_c · lyapunov_ratio(t_0), γ(t) the
+    recorded level and γ̄ = max γ(t):
+
+        (30)  Z(t) = ∫_{t_0}^t ‖z_e‖² ds  ≤  V(t_0) + γ̄² W(t),   W(t) = ∫_{t_0}^t ‖w‖² ds
+        (25)  V(t, x_e(t)) − V(t_0) ≤ ∫_{t_0}^t γ(s)² ‖w‖² − ‖z_e‖² ds,  V(t) = r_c · lyapunov_ratio(t)
+
+    for every row t. ``margin_30`` / ``margin_25`` are the least (right − left) over the rows
+    [same unit as Z]; ``holds_30`` / ``holds_25`` say whether it is ≥ 0. (25) uses the
+    controller's own V (from its measurement, held between its communication points).
+    ``gain`` is the measured gain from w to z_e, sqrt(∫_{t_w}^T ‖z_e‖² / ∫ ‖w‖²) from the first
+    row t_w where w ≠ 0 (any controller; None without disturbance); ``gain_needed_30`` the
+    least γ̄ with which (30) would hold at every row, max_t sqrt((Z(t) − V(t_0))⁺ / W(t)).
+    Integrals: z_e by the trapezoidal rule, w (held over each base step) exactly.
+    """
+    t = _col(columns, "time")
+    C = np.asarray(c_weights, dtype=float)
+    z2 = np.sum((state_errors(columns) * C) ** 2, axis=1)
+    w2 = _col(columns, "plant.w1") ** 2 + _col(columns, "plant.w2") ** 2
+    Z = _running_integral(t, z2, held=False)
+    W = _running_integral(t, w2, held=True)
+    out: dict[str, object] = {"z_energy": _num(Z[-1]), "w_energy": _num(W[-1])}
+    acting = np.flatnonzero(w2 > 0)
+    out["gain"] = _num(math.sqrt((Z[-1] - Z[acting[0]]) / W[-1])) if acting.size and W[-1] > 0 else None
+    gamma = _col(columns, "controller.gamma")
+    ratio = _col(columns, "controller.lyapunov_ratio")
+    finite_gamma = gamma[np.isfinite(gamma)]
+    if r_c is None or not np.isfinite(ratio[0]) or finite_gamma.size == 0:
+        out.update(V0=None, gamma_bar=None, margin_30=None, holds_30=None, gain_needed_30=None,
+                   margin_25=None, holds_25=None)
+        return out
+    V0 = float(r_c * ratio[0])
+    gamma_bar = float(finite_gamma.max())
+    slack30 = V0 + gamma_bar**2 * W - Z
+    with np.errstate(divide="ignore", invalid="ignore"):
+        needed = np.where(W > 0, np.sqrt(np.maximum(Z - V0, 0.0) / W), 0.0)
+    # (25): γ(s) held as recorded (a NaN level before the first solution counts as γ̄)
+    g_held = np.where(np.isfinite(gamma), gamma, gamma_bar)
+    GW = _running_integral(t, g_held**2 * w2, held=True)
+    V = r_c * ratio
+    slack25 = np.where(np.isfinite(V), V0 - V + GW - Z, np.inf)
+    # the rows where (30) cannot hold for any γ̄: Z(t) > V0 while W(t) = 0
+    unreachable = bool(np.any((W <= 0) & (Z > V0)))
+    out.update(
+        V0=V0,
+        gamma_bar=gamma_bar,
+        margin_30=_num(slack30.min()),
+        holds_30=bool(slack30.min() >= 0.0),
+        gain_needed_30=None if unreachable else _num(needed.max()),
+        margin_25=_num(slack25.min()),
+        holds_25=bool(slack25.min() >= 0.0),
+    )
+    return out
+
+
 def _solve_time_metrics(solve_time: np.ndarray) -> dict[str, float] | None:
     s = solve_time[np.isfinite(solve_time) & (solve_time > 0)]
     if s.size == 0:
@@ -105,6 +178,8 @@ def compute_metrics(
     windows: Sequence[tuple[str, float, float]],
     tau_max: float,
     Ts: float | None,
+    c_weights: Sequence[float] = PAPER_C,
+    r_c: float | None = None,
 ) -> dict[str, object]:
     """Figures of merit of one run.
 
@@ -114,6 +189,10 @@ def compute_metrics(
         tau_max: the actuator limit [N·m].
         Ts: the controller's sampling period [s]; None for a controller without one (the
             per-sample status counts are then None).
+        c_weights: diag(C) of z_e = C x_e for ``theorem1`` (the MH-H∞ controller's own).
+        r_c: the MH-H∞ controller's r_c (V(t_0) = r_c · lyapunov_ratio(t_0)); None for a
+            controller without a storage function (``theorem1`` then has the energies and the
+            gain only).
 
     Returns:
         A JSON-ready dict: ``rows``, ``windows`` {name: {start, stop, rows, rms_position_error,
@@ -121,7 +200,8 @@ def compute_metrics(
         ``peak_tau_applied``, ``torque_limit``, ``limit_held``, ``gamma`` {min, max},
         ``lyapunov_ratio_max``, ``sampling_instants``, ``steps_relaxed``,
         ``steps_check_failed``, ``steps_solver_failed``, ``steps_restarted``, ``rows_limited``,
-        ``rows_low_speed_guard``, ``solve_time`` {median, p95, max, total} or None.
+        ``rows_low_speed_guard``, ``solve_time`` {median, p95, max, total} or None,
+        ``theorem1`` (:func:`theorem1_metrics`).
     """
     names = [w[0] for w in windows]
     if len(set(names)) != len(names):
@@ -174,6 +254,7 @@ def compute_metrics(
     metrics["rows_limited"] = int(np.count_nonzero(status & int(Status.LIMITED)))
     metrics["rows_low_speed_guard"] = int(np.count_nonzero(status & int(Status.LOW_SPEED_GUARD)))
     metrics["solve_time"] = _solve_time_metrics(solve_time)
+    metrics["theorem1"] = theorem1_metrics(columns, c_weights, r_c) if t.size else None
     return metrics
 
 
@@ -196,6 +277,7 @@ METRIC_KEYS = frozenset(
         "rows_limited",
         "rows_low_speed_guard",
         "solve_time",
+        "theorem1",
     }
 )
 
@@ -270,6 +352,15 @@ def format_summary(metrics: Mapping[str, object]) -> str:
         row("solve time max / total [s]", f"{_fmt(st.get('max'))} / {_fmt(st.get('total'))}")
     else:
         row("solve time [s]", None)
+    th = metrics.get("theorem1")
+    if isinstance(th, Mapping):
+        row("int |z_e|^2 / int |w|^2", f"{_fmt(th.get('z_energy'))} / {_fmt(th.get('w_energy'))}")
+        row("gain w -> z_e (measured)", th.get("gain"))
+        if th.get("V0") is not None:
+            row("V(t0) / gamma_bar", f"{_fmt(th.get('V0'))} / {_fmt(th.get('gamma_bar'))}")
+            row("(30) holds / margin", f"{_fmt(th.get('holds_30'))} / {_fmt(th.get('margin_30'))}")
+            row("(25) holds / margin", f"{_fmt(th.get('holds_25'))} / {_fmt(th.get('margin_25'))}")
+            row("least gamma_bar for (30)", th.get("gain_needed_30"))
     for key, value in metrics.items():
         if key not in METRIC_KEYS and not isinstance(value, (Mapping, list, tuple)):
             row(key, value)
