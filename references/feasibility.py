@@ -17,11 +17,11 @@ needed (:func:`along_path_profile`).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from references.flat import FlatReference
+from references.flat import FlatOutputs, FlatReference, ReferenceSample
 from references.time_scaling import RateProfile, scaled
 
 #: Sampling step of the check [s].
@@ -136,8 +136,13 @@ def check_grid(horizon: float) -> np.ndarray:
 def check(reference: FlatReference, limits: FeasibilityLimits, horizon: float,
           factor: float = 1.0, slowest_rate: float | None = None) -> FeasibilityReport:
     """Sample ``reference`` over [0, ``horizon``] and compare with ``limits``."""
-    t = check_grid(horizon)
-    s = reference.sample(t)
+    return report_of(reference.sample(check_grid(horizon)), limits, horizon, factor, slowest_rate)
+
+
+def report_of(s: ReferenceSample, limits: FeasibilityLimits, horizon: float,
+              factor: float = 1.0, slowest_rate: float | None = None) -> FeasibilityReport:
+    """:func:`check` of a sample already taken on :func:`check_grid` of ``horizon``."""
+    t = s.t
     u = np.abs(s.u_d).max(axis=1)
     v = s.xi_d[:, 3]
     kappa = np.abs(s.xi_d[:, 4]) / v
@@ -151,7 +156,11 @@ def check(reference: FlatReference, limits: FeasibilityLimits, horizon: float,
 def stops(reference: FlatReference, horizon: float) -> tuple[float, float] | None:
     """(t, v_d) where the reference comes to a stop (v_d = 0 or not finite) on [0, horizon], or None."""
     t = check_grid(horizon)
-    flat = reference.flat_outputs(t)
+    return stop_in(t, reference.flat_outputs(t))
+
+
+def stop_in(t: np.ndarray, flat: FlatOutputs) -> tuple[float, float] | None:
+    """:func:`stops` from the flat outputs ``flat`` at the times ``t`` ((n,) array, s)."""
     speed = np.hypot(flat.x[1], flat.y[1])
     bad = ~(speed > 0) | ~np.isfinite(speed)
     if np.any(bad):
@@ -176,16 +185,20 @@ def _speed_conflict(before: FeasibilityReport, after: FeasibilityReport, how: st
 
 def _nudge(
     reference: FlatReference, limits: FeasibilityLimits, horizon: float, factor: float,
-    profile: RateProfile | None = None,
+    profile: RateProfile | None = None, known: FeasibilityReport | None = None,
 ) -> tuple[float, FeasibilityReport]:
     """Raise the uniform ``factor`` (on top of ``profile``) until the sampled check of the scaled
     reference meets the torque bound, at most 20 times: the factor the check's samples of the
     peak give can be a little short. Returns the factor and the last check (of the factor
-    before its last rise if none met the bound).
+    before its last rise if none met the bound). ``known``: the check of ``reference`` scaled by
+    ``profile`` alone, if made already; it stands for the check at the factor 1.
     """
     for _ in range(20):
         slowest = None if profile is None else min(profile.rates) / factor
-        report = check(scaled(reference, factor, profile), limits, horizon, factor, slowest)
+        if factor == 1.0 and known is not None:  # the reference checked already: not sampled again
+            report = replace(known, factor=1.0, slowest_rate=1.0 if slowest is None else slowest)
+        else:
+            report = check(scaled(reference, factor, profile), limits, horizon, factor, slowest)
         if report.torque_ok:
             break
         factor *= max(1.0 + 1e-6, math.sqrt(report.peak_u / limits.torque_bound))
@@ -193,23 +206,26 @@ def _nudge(
 
 
 def scale_uniformly(
-    reference: FlatReference, limits: FeasibilityLimits, horizon: float
+    reference: FlatReference, limits: FeasibilityLimits, horizon: float,
+    unscaled: FeasibilityReport | None = None,
 ) -> tuple[float, FeasibilityReport]:
     """The least uniform factor that makes ``reference`` feasible over [0, ``horizon``] of the
-    slowed time, and the check of the slowed reference.
+    slowed time, and the check of the slowed reference. ``unscaled``: :func:`check` of
+    ``reference``, if made already.
 
     Raises:
         ReferenceRequestError: the factor the torque needs takes the speed below min_speed.
     """
-    base = check(reference, limits, horizon)
-    factor, report = _nudge(reference, limits, horizon, uniform_factor(base))
+    base = check(reference, limits, horizon) if unscaled is None else unscaled
+    factor, report = _nudge(reference, limits, horizon, uniform_factor(base), known=base)
     if not report.speed_ok:
         raise _speed_conflict(base, report, f"uniformly by a factor {factor:.4g}")
     return factor, report
 
 
 def along_path_profile(
-    reference: FlatReference, limits: FeasibilityLimits, horizon: float, iterations: int = 12
+    reference: FlatReference, limits: FeasibilityLimits, horizon: float, iterations: int = 12,
+    unscaled: FeasibilityReport | None = None,
 ) -> tuple[RateProfile, float, FeasibilityReport]:
     """A rate profile that slows ``reference`` where its torque exceeds the bound, and the
     uniform factor (≥ 1) that makes up for what the profile did not reach, with the check.
@@ -217,19 +233,23 @@ def along_path_profile(
     The rate r(s) is kept on a grid of the base's time s: each iteration samples the scaled
     reference, takes the local need f = sqrt(|u_d| / bound) (≥ 1) at each base time, spreads
     it over ``PROFILE_WINDOW`` (moving maximum, then two moving averages) and divides r by it;
-    the knots τ'_j of the profile are the scaled times of the grid, ∫ ds / r.
+    the knots τ'_j of the profile are the scaled times of the grid, ∫ ds / r. The last
+    iteration's sample is the check of the profile found (not sampled again); ``unscaled``:
+    :func:`check` of ``reference``, if made already.
 
     Raises:
         ReferenceRequestError: the slowed reference falls below min_speed.
     """
     from scipy.ndimage import maximum_filter1d, uniform_filter1d  # here: importing scipy costs ~0.3 s
 
-    unscaled = check(reference, limits, horizon)
+    if unscaled is None:
+        unscaled = check(reference, limits, horizon)
     s_grid = np.arange(0.0, horizon + PROFILE_WINDOW + PROFILE_STEP, PROFILE_STEP)
     rate = np.ones_like(s_grid)
     width = max(1, round(PROFILE_WINDOW / PROFILE_STEP))
     t = check_grid(horizon)
     profile: RateProfile | None = None
+    sample: ReferenceSample | None = None  # of the reference scaled by ``profile``
     for _ in range(iterations):
         knots = np.r_[0.0, np.cumsum(np.diff(s_grid) * 0.5 * (1.0 / rate[1:] + 1.0 / rate[:-1]))]
         profile = RateProfile(tuple(knots), tuple(rate))
@@ -246,10 +266,9 @@ def along_path_profile(
         for _ in range(2):
             local = uniform_filter1d(local, 2 * width + 1, mode="nearest")
         rate = rate / np.maximum(local, 1.0)
-    assert profile is not None
-    ref = scaled(reference, 1.0, profile)
-    partial = check(ref, limits, horizon)
-    factor, report = _nudge(reference, limits, horizon, uniform_factor(partial), profile)
+    assert profile is not None and sample is not None
+    partial = report_of(sample, limits, horizon)  # the check of the profile found
+    factor, report = _nudge(reference, limits, horizon, uniform_factor(partial), profile, known=partial)
     if not report.speed_ok:
         raise _speed_conflict(unscaled, report, f"along the path (to {report.slowest_rate:.4g} of its pace)")
     return profile, factor, report

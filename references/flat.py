@@ -93,7 +93,11 @@ class FlatReference(ABC):
         t_arr = np.atleast_1d(np.asarray(t, dtype=float))
         if np.any(t_arr < 0) or not np.all(np.isfinite(t_arr)):
             raise ValueError("reference times must be finite and non-negative")
-        flat = self.flat_outputs(t_arr)
+        return self.sample_from(t_arr, self.flat_outputs(t_arr))
+
+    def sample_from(self, t: np.ndarray, flat: FlatOutputs) -> ReferenceSample:
+        """:meth:`sample` at the times ``t`` ((n,) array, s ≥ 0) from their flat outputs ``flat``
+        (:meth:`flat_outputs` of ``t``, computed already), without evaluating them again."""
         x0, dx, ddx, dddx = flat.x
         y0, dy, ddy, dddy = flat.y
         speed2 = dx * dx + dy * dy
@@ -110,12 +114,12 @@ class FlatReference(ABC):
         u_d = np.column_stack(((s1 + s2) / 2.0, (s1 - s2) / 2.0))
 
         raw_phi = np.arctan2(dy, dx)
-        self._extend_heading_grid(float(t_arr.max()))
-        guide = np.interp(t_arr, self._grid_t, self._grid_phi)
+        self._extend_heading_grid(float(t.max()))
+        guide = np.interp(t, self._grid_t, self._grid_phi)
         phi_d = raw_phi + 2.0 * np.pi * np.round((guide - raw_phi) / (2.0 * np.pi))
 
         xi_d = np.column_stack((x0, y0, phi_d, v_d, omega_d))
-        return ReferenceSample(t_arr, xi_d, u_d, dv_d, domega_d, flat)
+        return ReferenceSample(t, xi_d, u_d, dv_d, domega_d, flat)
 
     def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """ξ_d(t) as a (5,) array and u_d(t) as a (2,) array at one time ``t`` [s]."""

@@ -27,9 +27,10 @@ from references.feasibility import (
     FeasibilityReport,
     ReferenceRequestError,
     along_path_profile,
-    check,
+    check_grid,
+    report_of,
     scale_uniformly,
-    stops,
+    stop_in,
 )
 from references.flat import EightReference, FlatReference
 from references.paths import CircleReference, PolylineReference, WaypointReference
@@ -110,20 +111,23 @@ def resolve(
         raise ValueError(f"time_scaling must be one of {', '.join(TIME_SCALINGS)}, got {time_scaling!r}")
     plain = {k: v for k, v in definition.items() if k != "time_scale"}
     reference = base_reference(plain, robot)
-    stop = stops(reference, horizon)
+    t = check_grid(horizon)
+    flat = reference.flat_outputs(t)  # sampled once: for the stop, then for the check
+    stop = stop_in(t, flat)
     if stop is not None:
         raise ReferenceRequestError(
             "kind", "a path that keeps moving (flatness (33) is singular where the robot stops)",
             f"a {plain['kind']} reference whose speed is {stop[1]:g} m/s at t = {stop[0]:g} s",
         )
+    unscaled = report_of(reference.sample_from(t, flat), limits, horizon)
     if time_scaling == "none":
-        report = check(reference, limits, horizon)
+        report = unscaled
         resolved = plain
     elif time_scaling == "uniform":
-        factor, report = scale_uniformly(reference, limits, horizon)
+        factor, report = scale_uniformly(reference, limits, horizon, unscaled)
         resolved = plain if factor == 1.0 else {**plain, "time_scale": {"factor": float(factor)}}
     else:
-        profile, factor, report = along_path_profile(reference, limits, horizon)
+        profile, factor, report = along_path_profile(reference, limits, horizon, unscaled=unscaled)
         if factor == 1.0 and min(profile.rates) == 1.0:
             resolved = plain
         else:

@@ -337,3 +337,46 @@ def test_controller_fmu_takes_a_reference_definition_and_refuses_a_bad_one(
                 assert any(e.status == 3 and refusal in e.message for e in slave.log), slave.log
         finally:
             slave.free()
+
+
+EIGHT_LIMITS = FeasibilityLimits(ROBOT.tau_max, margin=0.5, min_speed=0.01)
+RESOLVE_CASES = [
+    ({"kind": "eight", "a1": 2.0, "a2": 0.5, "a3": 7.0}, "none", EIGHT_LIMITS, 30.0),
+    ({"kind": "eight", "a1": 2.0, "a2": 0.5, "a3": 7.0}, "uniform", EIGHT_LIMITS, 30.0),  # factor 1
+    ({"kind": "circle", "radius": 1.0, "speed": 0.3, "clockwise": False}, "along_path", LIMITS, 20.0),
+    ({"kind": "waypoints", "points": SLALOM, "speed": 1.0, "closed": False}, "uniform", LIMITS, 20.0),
+    ({"kind": "waypoints", "points": SLALOM, "speed": 1.0, "closed": False}, "along_path", LIMITS, 20.0),
+]
+
+
+@pytest.mark.parametrize(("definition", "scaling", "limits", "horizon"), RESOLVE_CASES,
+                         ids=[f"{d['kind']}-{s}" for d, s, _, _ in RESOLVE_CASES])
+def test_resolve_samples_each_reference_once_and_reports_the_resolved_one(
+    definition: dict, scaling: str, limits: FeasibilityLimits, horizon: float, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """At load a reference is checked for a stop and for the limits from one sampling of the
+    check's grid (it was sampled for each), and the along-path profile found is not sampled
+    again for its check, nor a scaling by 1: no two evaluations of the path on the grid are
+    at the same times. The report is the check of the resolved definition, to the bit (but
+    where along-path scaling found nothing to slow: the report is then of the profile of rates
+    1, the plain reference to round-off, as before)."""
+    from references.feasibility import check_grid
+    from references.library import resolve
+
+    n = check_grid(horizon).size
+    sampled: list[bytes] = []
+    for cls in (EightReference, CircleReference, WaypointReference):
+        def counting(self, t, original=cls.flat_outputs):
+            if np.size(t) == n:  # the check's grid (the heading grids have other sizes)
+                sampled.append(np.asarray(t, dtype=float).tobytes())
+            return original(self, t)
+
+        monkeypatch.setattr(cls, "flat_outputs", counting)
+    resolved, report = resolve(definition, ROBOT, limits, horizon, scaling)
+    assert sampled and len(set(sampled)) == len(sampled), f"{len(sampled) - len(set(sampled))} repeated"
+    monkeypatch.undo()
+    assert report.feasible
+    if scaling == "along_path" and "time_scale" not in resolved:
+        return
+    fresh = check(build_reference(resolved, ROBOT), limits, horizon, report.factor, report.slowest_rate)
+    assert report == fresh
