@@ -16,6 +16,7 @@ The core is compiled here (cc -std=c99 -O2 -fPIC -shared, -lm) and loaded with c
 
 from __future__ import annotations
 
+import json
 import math
 import shutil
 import subprocess
@@ -33,6 +34,7 @@ from fmus.native import generate
 from fmus.native.controller import binding
 from plant_models.parameters import RobotParameters
 from references.flat import EightReference
+from references.library import build_reference
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = REPO / "scenarios"
@@ -211,15 +213,37 @@ def test_other_references_equal_python(lib, scenario: str) -> None:
         )
 
 
+#: |Δξ_d|, |Δu_d| of the references the core builds from the library's JSON itself (polyline's
+#: turns and the waypoint and rate splines solved in C by elimination, in Python by LAPACK and
+#: scipy's B-splines): measured ≤ 3.4e-13 (ξ_d), 1.2e-12 N·m (u_d) on these.
+NATIVE_BUILT_BOUND = 1e-11
+
+
+@pytest.mark.parametrize("closed", [False, True])
+@pytest.mark.parametrize(
+    "scenario", ["reference_polyline", "reference_waypoints", "reference_waypoints_scaled"]
+)
+def test_references_built_in_c_close_to_python(lib, scenario: str, closed: bool) -> None:
+    sc = load_scenario(SCENARIOS / f"{scenario}.toml")
+    definition = {**(sc.reference.definition or sc.reference.plain()), "closed": closed}
+    ref = build_reference(definition, sc.controller.model)
+    core = binding.NativeCore(
+        lib, sc.controller.config, sc.controller.model, reference=json.dumps(definition)
+    )
+    worst = 0.0
+    for t in np.arange(0.0, 1.5 * sc.stop_time, 0.037):
+        xi_d, u_d = core.reference_at(float(t))
+        want_xi, want_u = ref.at(float(t))
+        worst = max(worst, float(np.abs(xi_d - want_xi).max()), float(np.abs(u_d - want_u).max()))
+    assert worst <= NATIVE_BUILT_BOUND, worst
+
+
 def test_reference_string_refused_with_reason(lib) -> None:
     for text, why in [
         ("{", "not a JSON object"),
         ('{"kind": "spiral"}', "kind must be"),
         ('{"kind": "circle", "radius": -1, "speed": 1}', "radius must be a positive"),
-        (
-            '{"kind": "polyline", "points": [[0, 0], [1, 0]], "speed": 1, "turn_distance": 0.1}',
-            "piecewise form",
-        ),
+        ('{"kind": "waypoints", "points": [[0, 0]], "speed": 1}', "points must be at least 2"),
         ('{"kind": "eight", "a1": 2, "a2": 0.5, "a3": 7, "time_scale": {"factor": 0.5}}', "factor"),
     ]:
         with pytest.raises(binding.NativeError, match=f"parameter reference: .*{why}"):
@@ -227,26 +251,32 @@ def test_reference_string_refused_with_reason(lib) -> None:
 
 
 # -- (c) Algorithm 1 ------------------------------------------------------------------------------------
-def _scenario_core(lib, scenario: str) -> binding.NativeCore:
-    """The core with the scenario's controller configuration, model and reference."""
+def _scenario_core(lib, scenario: str, prepared: bool = True) -> binding.NativeCore:
+    """The core with the scenario's controller configuration, model and reference (in the form
+    binding.native_reference prepares, or as the library's JSON, which the core builds itself)."""
     sc = load_scenario(SCENARIOS / f"{scenario}.toml")
     spec = sc.reference
     definition = spec.definition if spec.definition is not None else spec.plain()
-    reference = binding.native_reference(definition, sc.controller.model)
+    reference = (
+        binding.native_reference(definition, sc.controller.model) if prepared else json.dumps(definition)
+    )
     return binding.NativeCore(lib, sc.controller.config, sc.controller.model, reference=reference)
 
 
-def _compare(lib, scenario: str) -> tuple[float, float, list[tuple]]:
+def _compare(lib, scenario: str, prepared: bool = True) -> tuple[float, float, list[tuple]]:
     """Same status, solves, ξ_d at every point; γ, ε, the Lyapunov ratio close. Returns the largest
     torque difference before and from the first instant where Python's solves went to Clarabel."""
-    core = _scenario_core(lib, scenario)
+    core = _scenario_core(lib, scenario, prepared)
     rows = binding.python_run(SCENARIOS / f"{scenario}.toml", core)
     before = after = 0.0
     handed_over = False
     for t, _, a, b, clarabel in rows:
         assert a.status == b.status, f"{scenario} t = {t:g}: status {a.status} (Python) vs {b.status} (C)"
         assert a.solves == b.solves, f"{scenario} t = {t:g}: {a.solves} solves (Python) vs {b.solves} (C)"
-        assert np.array_equal(a.xi_d, b.xi_d)
+        if prepared:
+            assert np.array_equal(a.xi_d, b.xi_d)
+        else:
+            np.testing.assert_allclose(b.xi_d, a.xi_d, rtol=0, atol=NATIVE_BUILT_BOUND)
         handed_over |= clarabel
         d = float(np.abs(a.tau - b.tau).max())
         if handed_over:
@@ -298,6 +328,15 @@ def test_reference_runs_equal_python(lib, scenario: str) -> None:
     before, after, rows = _compare(lib, scenario)
     rows.pop()
     assert max(before, after) <= TAU_BOUND.get(scenario, 1e-8), (before, after)
+
+
+@pytest.mark.slow
+def test_reference_built_in_c_run_same_decisions(lib) -> None:
+    """The along-path time-scaled waypoints built by the core from the library's JSON: the
+    reference differs by round-off (NATIVE_BUILT_BOUND), the decisions not at all."""
+    before, after, rows = _compare(lib, "reference_waypoints_scaled", prepared=False)
+    rows.pop()
+    assert max(before, after) <= 1e-8, (before, after)
 
 
 #: Where Python hands an instance that sdp_ipm does not solve to Clarabel (measured: 28 instants
@@ -375,13 +414,15 @@ def test_sanitiser_build_paper_run(tmp_path: Path, paper_rows, sanitiser) -> Non
 
 @pytest.mark.slow
 def test_sanitiser_build_time_scaled_waypoints(tmp_path: Path, sanitiser) -> None:
-    """The JSON reader, the piecewise form, the time map and the heading cache under ASan + UBSan."""
+    """The JSON reader, the piecewise form, the splines built in C (the library's JSON), the time
+    map and the heading cache under ASan + UBSan."""
     sc = load_scenario(SCENARIOS / "reference_waypoints_scaled.toml")
-    reference = binding.native_reference(sc.reference.definition or sc.reference.plain(), sc.controller.model)
+    definition = sc.reference.definition or sc.reference.plain()
     rows = binding.python_run(SCENARIOS / "reference_waypoints_scaled.toml")
-    proc = _sanitised(tmp_path, rows, reference)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert f"{len(rows)} points, no report" in proc.stdout
+    for reference in (binding.native_reference(definition, sc.controller.model), json.dumps(definition)):
+        proc = _sanitised(tmp_path, rows, reference)
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        assert f"{len(rows)} points, no report" in proc.stdout
 
 
 @pytest.mark.parametrize(

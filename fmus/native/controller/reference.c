@@ -2,19 +2,23 @@
  * mhhinf.c; not a translation unit of its own).
  *
  * The reference is the String parameter "reference" of MHHinfController.fmu: empty (the
- * eight of a1, a2, a3) or the JSON definition of references/library.py, of these kinds:
- *   {"kind": "eight", "a1": …, "a2": …, "a3": …}                       (in closed form)
- *   {"kind": "circle", "radius": …, "speed": …, "clockwise": false}    (in closed form)
- *   {"kind": "piecewise", "starts": [m], "end": …, "closed": false,
- *    "coefficients": [m][k+1][2]}                                        (prepared form)
- * the last being references.paths.PiecewisePolynomial (ascending coefficients in t − starts[i]),
- * which the Python side prepares for "polyline" and "waypoints" references
- * (fmus/native/controller/binding.py: native_reference). Each may carry
- *   "time_scale": {"factor": c}                                        (uniform), or
- *   "time_scale": {"factor": c, "pieces": {"x": [n], "end": …, "sigma_end": …, "rate_end": …,
- *                  "c": [4][n-1][deg+1]}}                              (prepared form)
- * the latter the four scipy PPoly pieces (σ, ρ, ρ', ρ'') of references.time_scaling.TimeMap,
- * ascending coefficients, evaluated as scipy does (sum of c_k s^k, s = x − x_i).
+ * eight of a1, a2, a3) or the JSON definition of references/library.py:
+ *   {"kind": "eight", "a1": …, "a2": …, "a3": …}                       closed form, bitwise
+ *   {"kind": "circle", "radius": …, "speed": …, "clockwise": false}    closed form, bitwise
+ *   {"kind": "polyline", "points": [[x, y], …], "speed": …, "turn_distance": …, "closed": …}
+ *   {"kind": "waypoints", "points": [[x, y], …], "speed": …, "closed": …}
+ *       built here (lines and septic turn blends; the septic interpolating spline), equal to
+ *       Python's up to round-off (≤ 1.2e-12 measured, tests/test_native_core.py);
+ *   {"kind": "piecewise", "starts": [m], "end": …, "closed": …, "coefficients": [m][k+1][2]}
+ *       references.paths.PiecewisePolynomial as the Python side prepares it for polyline and
+ *       waypoints (binding.native_reference): bitwise;
+ * each optionally with
+ *   "time_scale": {"factor": c}                                        uniform, bitwise
+ *   "time_scale": {"factor": c, "knots": […], "rates": […]}            along the path, the rate
+ *       spline built here (round-off), or with the prepared "pieces": {"x": [n], "end": …,
+ *       "sigma_end": …, "rate_end": …, "c": [4][n-1][deg+1]} (the σ, ρ, ρ', ρ'' PPoly of
+ *       references.time_scaling.TimeMap, ascending, evaluated as scipy does): bitwise.
+ * CSV waypoint tables reach the controller as "points" (the scenario loader reads them).
  * Every evaluation repeats the floating-point operations of the Python code.
  *
  * The heading φ_d = atan2(ẏ_d, ẋ_d) + 2πn is continuous: n from closed form for the eight,
@@ -22,6 +26,8 @@
  * FlatReference.sample does (np.unwrap, np.interp, np.round), kept at checkpoints every
  * MH_CKPT grid points, filled lazily (a cache of the instance: not state).
  */
+
+#include <locale.h>
 
 #define MH_PI 3.14159265358979323846
 #define MH_HEADING_STEP 0.01
@@ -171,10 +177,18 @@ static int jvalue(jparser *p) {
     } else if (!strncmp(p->s, "null", 4)) {
         i = jnew(p, J_NULL);
         p->s += 4;
-    } else {
-        char *end;
-        double v = strtod(p->s, &end);
-        if (end == p->s) return -1;
+    } else { /* a number, read with the C locale's '.' whatever the host's locale */
+        char buf[64], *end;
+        const char *point = localeconv()->decimal_point;
+        size_t n = 0;
+        while (n < sizeof buf - 1 && strchr("+-0123456789.eE", p->s[n]) && p->s[n]) {
+            buf[n] = (p->s[n] == '.' && point && point[0]) ? point[0] : p->s[n];
+            n++;
+        }
+        buf[n] = '\0';
+        double v = strtod(buf, &end);
+        if (end == buf || (size_t)(end - buf) != n) return -1;
+        end = (char *)p->s + n;
         i = jnew(p, J_NUM);
         if (i < 0) return -1;
         p->nodes[i].num = v;
@@ -289,6 +303,503 @@ static int mh_ref_piecewise(const jparser *p, int o, mh_reference *r, char *msg,
     return 0;
 }
 
+/* the (n, 2) points at key "points" of o, n ≥ at_least, finite, none equal to the one before
+ * (closed: nor the last to the first): references.paths._points. NULL with msg. */
+static double *mh_ref_points(const jparser *p, int o, int closed, int *n_out, char *msg, size_t len) {
+    int arr = jget(p, o, "points"), n = arr >= 0 && p->nodes[arr].type == J_ARR ? p->nodes[arr].n : -1;
+    int at_least = closed ? 3 : 2;
+    if (n < at_least) {
+        if (msg && len) snprintf(msg, len, "parameter reference: points must be at least %d [x, y] pairs", at_least);
+        return NULL;
+    }
+    double *pts = malloc(sizeof(double) * 2 * (size_t)n);
+    if (!pts) {
+        mh_ref_error(msg, len, "out of memory");
+        return NULL;
+    }
+    for (int i = 0; i < n; i++) {
+        int two = 2;
+        double *xy = jnumbers(p, jat(p, arr, i), &two);
+        if (!xy) {
+            free(pts);
+            mh_ref_error(msg, len, "points must be [x, y] pairs of finite numbers");
+            return NULL;
+        }
+        pts[2 * i] = xy[0];
+        pts[2 * i + 1] = xy[1];
+        free(xy);
+    }
+    for (int i = 0; i < (closed ? n : n - 1); i++) {
+        int j = (i + 1) % n;
+        if (hypot(pts[2 * j] - pts[2 * i], pts[2 * j + 1] - pts[2 * i + 1]) == 0.0) {
+            if (msg && len)
+                snprintf(msg, len, "parameter reference: points must differ from the one before, got point %d equal "
+                         "to point %d", j, i);
+            free(pts);
+            return NULL;
+        }
+    }
+    *n_out = n;
+    return pts;
+}
+
+/* x (8, 2) with M x = rhs by Gaussian elimination with partial pivoting, M (8, 8) destroyed */
+static int mh_solve8(double M[64], double rhs[16]) {
+    for (int col = 0; col < 8; col++) {
+        int piv = col;
+        for (int i = col + 1; i < 8; i++)
+            if (fabs(M[i * 8 + col]) > fabs(M[piv * 8 + col])) piv = i;
+        if (!(M[piv * 8 + col] != 0.0)) return 1;
+        for (int j = 0; j < 8 && piv != col; j++) {
+            double t = M[col * 8 + j];
+            M[col * 8 + j] = M[piv * 8 + j];
+            M[piv * 8 + j] = t;
+        }
+        for (int a = 0; a < 2 && piv != col; a++) {
+            double t = rhs[col * 2 + a];
+            rhs[col * 2 + a] = rhs[piv * 2 + a];
+            rhs[piv * 2 + a] = t;
+        }
+        for (int i = col + 1; i < 8; i++) {
+            double f = M[i * 8 + col] / M[col * 8 + col];
+            for (int j = col; j < 8; j++) M[i * 8 + j] -= f * M[col * 8 + j];
+            for (int a = 0; a < 2; a++) rhs[i * 2 + a] -= f * rhs[col * 2 + a];
+        }
+    }
+    for (int i = 7; i >= 0; i--)
+        for (int a = 0; a < 2; a++) {
+            double acc = rhs[i * 2 + a];
+            for (int j = i + 1; j < 8; j++) acc -= M[i * 8 + j] * rhs[j * 2 + a];
+            rhs[i * 2 + a] = acc / M[i * 8 + i];
+        }
+    return 0;
+}
+
+/* references.paths.hermite_blend: the septic from a (velocity va) to b (vb) in T, zero
+ * acceleration and jerk at both ends; ascending coefficients (8, 2) into out */
+static int mh_hermite_blend(const double a[2], const double va[2], const double b[2], const double vb[2], double T,
+                            double out[16]) {
+    static const double fact[8] = {1, 1, 2, 6, 24, 120, 720, 5040};
+    double M[64];
+    int row = 0;
+    for (int end = 0; end < 2; end++) {
+        double tt = end ? T : 0.0;
+        const double *pv = end ? b : a, *vv = end ? vb : va;
+        for (int order = 0; order < 4; order++, row++) {
+            for (int j = 0; j < 8; j++)
+                M[row * 8 + j] = j < order ? 0.0 : fact[j] / fact[j - order] * pow(tt, (double)(j - order));
+            for (int c = 0; c < 2; c++) out[row * 2 + c] = order == 0 ? pv[c] : (order == 1 ? vv[c] : 0.0);
+        }
+    }
+    return mh_solve8(M, out);
+}
+
+/* "polyline" in C: references.paths.PolylineReference, built into the piecewise form */
+static int mh_ref_polyline(const jparser *p, int o, mh_reference *r, char *msg, size_t len) {
+    int cl = jget(p, o, "closed"), n = 0;
+    int closed = cl >= 0 && p->nodes[cl].type == J_BOOL && p->nodes[cl].num != 0.0;
+    double v, d;
+    if (jpositive(p, o, "speed", &v, msg, len) || jpositive(p, o, "turn_distance", &d, msg, len)) return 1;
+    double *pts = mh_ref_points(p, o, closed, &n, msg, len);
+    if (!pts) return 1;
+    int n_legs = closed ? n : n - 1, max_pieces = 2 * n_legs + 1, rc = 1;
+    double *dirs = malloc(sizeof(double) * 2 * (size_t)n_legs), *len_ = malloc(sizeof(double) * (size_t)n_legs);
+    r->starts = malloc(sizeof(double) * (size_t)max_pieces);
+    r->k1 = 8;
+    for (int k = 0; k < 4; k++) r->coef[k] = calloc((size_t)max_pieces * 16, sizeof(double));
+    if (!dirs || !len_ || !r->starts || !r->coef[0] || !r->coef[1] || !r->coef[2] || !r->coef[3]) {
+        mh_ref_error(msg, len, "out of memory");
+        goto done;
+    }
+    for (int i = 0; i < n_legs; i++) {
+        int j = (i + 1) % n;
+        double lx = pts[2 * j] - pts[2 * i], ly = pts[2 * j + 1] - pts[2 * i + 1];
+        len_[i] = hypot(lx, ly);
+        dirs[2 * i] = lx / len_[i];
+        dirs[2 * i + 1] = ly / len_[i];
+    }
+    double t = 0.0;
+    int m = 0;
+    for (int i = 0; i < n_legs; i++) {
+        int before = closed || i > 0, after = closed || i < n_legs - 1;
+        double straight = len_[i] - d * (double)(before + after);
+        if (straight < 0) {
+            if (msg && len)
+                snprintf(msg, len, "parameter reference: turn_distance must be at most half of every line between "
+                         "two turns, got %.17g m with line %d %.6g m long", d, i, len_[i]);
+            goto done;
+        }
+        if (straight / v > 0) {
+            double *c = r->coef[0] + (size_t)m * 16;
+            for (int a = 0; a < 2; a++) {
+                c[a] = pts[2 * i + a] + (before ? d * dirs[2 * i + a] : 0.0);
+                c[2 + a] = v * dirs[2 * i + a];
+            }
+            r->starts[m++] = t;
+            t += straight / v;
+        }
+        if (after) {
+            int j = (i + 1) % n_legs;
+            const double *corner = pts + 2 * ((i + 1) % n);
+            double a[2], b[2], va[2], vb[2], T = 2 * d / v;
+            for (int q = 0; q < 2; q++) {
+                a[q] = corner[q] - d * dirs[2 * i + q];
+                b[q] = corner[q] + d * dirs[2 * j + q];
+                va[q] = v * dirs[2 * i + q];
+                vb[q] = v * dirs[2 * j + q];
+            }
+            if (T > 0) {
+                if (mh_hermite_blend(a, va, b, vb, T, r->coef[0] + (size_t)m * 16)) {
+                    mh_ref_error(msg, len, "a turn of the polyline could not be blended");
+                    goto done;
+                }
+                r->starts[m++] = t;
+                t += T;
+            }
+        }
+    }
+    if (!closed) {
+        double *c = r->coef[0] + (size_t)m * 16;
+        for (int a = 0; a < 2; a++) {
+            c[a] = pts[2 * (n - 1) + a];
+            c[2 + a] = v * dirs[2 * (n_legs - 1) + a];
+        }
+        r->starts[m++] = t;
+    }
+    r->m = m;
+    r->end = t;
+    r->closed = closed;
+    for (int k = 1; k < 4; k++)
+        for (int i = 0; i < m; i++)
+            for (int j = 1; j < 8 - k + 1; j++)
+                for (int a = 0; a < 2; a++)
+                    r->coef[k][(i * 8 + j - 1) * 2 + a] = r->coef[k - 1][(i * 8 + j) * 2 + a] * (double)j;
+    rc = 0;
+done:
+    free(pts);
+    free(dirs);
+    free(len_);
+    return rc;
+}
+
+#define MH_MAX_WAYPOINTS 65
+
+/* x with M x = rhs (n×n, 2 right-hand sides) by Gaussian elimination with partial pivoting */
+static int mh_solve_dense(int n, double *M, double *rhs) {
+    for (int col = 0; col < n; col++) {
+        int piv = col;
+        for (int i = col + 1; i < n; i++)
+            if (fabs(M[(size_t)i * n + col]) > fabs(M[(size_t)piv * n + col])) piv = i;
+        if (!(M[(size_t)piv * n + col] != 0.0)) return 1;
+        if (piv != col) {
+            for (int j = 0; j < n; j++) {
+                double t = M[(size_t)col * n + j];
+                M[(size_t)col * n + j] = M[(size_t)piv * n + j];
+                M[(size_t)piv * n + j] = t;
+            }
+            for (int a = 0; a < 2; a++) {
+                double t = rhs[col * 2 + a];
+                rhs[col * 2 + a] = rhs[piv * 2 + a];
+                rhs[piv * 2 + a] = t;
+            }
+        }
+        for (int i = col + 1; i < n; i++) {
+            double f = M[(size_t)i * n + col] / M[(size_t)col * n + col];
+            if (f == 0.0) continue;
+            for (int j = col; j < n; j++) M[(size_t)i * n + j] -= f * M[(size_t)col * n + j];
+            for (int a = 0; a < 2; a++) rhs[i * 2 + a] -= f * rhs[col * 2 + a];
+        }
+    }
+    for (int i = n - 1; i >= 0; i--)
+        for (int a = 0; a < 2; a++) {
+            double acc = rhs[i * 2 + a];
+            for (int j = i + 1; j < n; j++) acc -= M[(size_t)i * n + j] * rhs[j * 2 + a];
+            rhs[i * 2 + a] = acc / M[(size_t)i * n + i];
+        }
+    return 0;
+}
+
+/* "waypoints" in C: references.paths.WaypointReference, the septic (C^6) interpolating spline
+ * of position against time (scipy's make_interp_spline, k = 7) solved here piece by piece in
+ * the normalised variable s = (t − t_i)/h_i: values at both ends of every piece, derivatives
+ * 1..6 continuous at interior points (and across the closing point of a closed path), and at
+ * the ends of an open path velocity v0, v1 with zero acceleration and jerk. The same spline
+ * as Python's (unique), up to round-off. */
+static int mh_ref_waypoints(const jparser *p, int o, mh_reference *r, char *msg, size_t len) {
+    static const double fact[8] = {1, 1, 2, 6, 24, 120, 720, 5040};
+    int cl = jget(p, o, "closed"), n0 = 0, rc = 1;
+    int closed = cl >= 0 && p->nodes[cl].type == J_BOOL && p->nodes[cl].num != 0.0;
+    double v;
+    if (jpositive(p, o, "speed", &v, msg, len)) return 1;
+    double *pts0 = mh_ref_points(p, o, closed, &n0, msg, len);
+    if (!pts0) return 1;
+    int n = closed ? n0 + 1 : n0, N = n - 1, size = 8 * N;
+    if (n0 > MH_MAX_WAYPOINTS) {
+        free(pts0);
+        if (msg && len)
+            snprintf(msg, len, "parameter reference: at most %d waypoints natively (more as the piecewise form of "
+                     "binding.native_reference)", MH_MAX_WAYPOINTS);
+        return 1;
+    }
+    double *pts = malloc(sizeof(double) * 2 * (size_t)n), *times = malloc(sizeof(double) * (size_t)n);
+    double *M = calloc((size_t)size * (size_t)size, sizeof(double)), *rhs = calloc((size_t)size * 2, sizeof(double));
+    r->starts = malloc(sizeof(double) * (size_t)(N + 1));
+    r->k1 = 8;
+    for (int k = 0; k < 4; k++) r->coef[k] = calloc((size_t)(N + 1) * 16, sizeof(double));
+    if (!pts || !times || !M || !rhs || !r->starts || !r->coef[0] || !r->coef[1] || !r->coef[2] || !r->coef[3]) {
+        mh_ref_error(msg, len, "out of memory");
+        goto done;
+    }
+    memcpy(pts, pts0, sizeof(double) * 2 * (size_t)n0);
+    if (closed) {
+        pts[2 * n0] = pts0[0];
+        pts[2 * n0 + 1] = pts0[1];
+    }
+    double cum = 0.0, chord0 = 0.0, chord1 = 0.0;
+    times[0] = 0.0 / v;
+    for (int i = 0; i < N; i++) { /* np.r_[0.0, np.cumsum(chords)] / speed */
+        double c = hypot(pts[2 * i + 2] - pts[2 * i], pts[2 * i + 3] - pts[2 * i + 1]);
+        if (i == 0) chord0 = c;
+        chord1 = c;
+        cum += c;
+        times[i + 1] = cum / v;
+    }
+    int row = 0;
+#define A_(i, j) M[(size_t)row * size + 8 * (i) + (j)]
+    for (int i = 0; i < N; i++) { /* values at both ends of piece i */
+        A_(i, 0) = 1.0;
+        rhs[row * 2] = pts[2 * i];
+        rhs[row * 2 + 1] = pts[2 * i + 1];
+        row++;
+        for (int j = 0; j < 8; j++) A_(i, j) = 1.0;
+        rhs[row * 2] = pts[2 * i + 2];
+        rhs[row * 2 + 1] = pts[2 * i + 3];
+        row++;
+    }
+    for (int i = 0; i < (closed ? N : N - 1); i++) { /* derivatives 1..6 continuous from piece i to i + 1 */
+        int q = (i + 1) % N;
+        double ratio = (times[i + 1] - times[i]) / (times[q + 1] - times[q]);
+        for (int d = 1; d <= 6; d++, row++) {
+            for (int j = d; j < 8; j++) A_(i, j) = fact[j] / fact[j - d];
+            A_(q, d) -= fact[d] * pow(ratio, (double)d);
+        }
+    }
+    if (!closed) { /* v0, v1 with zero acceleration and jerk */
+        double h0 = times[1] - times[0], h1 = times[N] - times[N - 1];
+        for (int d = 1; d <= 3; d++, row++) {
+            A_(0, d) = fact[d];
+            for (int a = 0; a < 2 && d == 1; a++) rhs[row * 2 + a] = v * (pts[2 + a] - pts[a]) / chord0 * h0;
+        }
+        for (int d = 1; d <= 3; d++, row++) {
+            for (int j = d; j < 8; j++) A_(N - 1, j) = fact[j] / fact[j - d];
+            for (int a = 0; a < 2 && d == 1; a++)
+                rhs[row * 2 + a] = v * (pts[2 * (n - 1) + a] - pts[2 * (n - 2) + a]) / chord1 * h1;
+        }
+    }
+#undef A_
+    if (row != size || mh_solve_dense(size, M, rhs)) {
+        mh_ref_error(msg, len, "the waypoint spline could not be solved");
+        goto done;
+    }
+    for (int i = 0; i < N; i++) { /* ascending coefficients in t − t_i */
+        double h = times[i + 1] - times[i];
+        r->starts[i] = times[i];
+        for (int j = 0; j < 8; j++)
+            for (int a = 0; a < 2; a++) r->coef[0][(i * 8 + j) * 2 + a] = rhs[(8 * i + j) * 2 + a] / pow(h, (double)j);
+    }
+    r->m = N;
+    if (!closed) { /* on straight beyond the last point, at the spline's final velocity */
+        double *c = r->coef[0] + (size_t)N * 16, h = times[N] - times[N - 1];
+        for (int a = 0; a < 2; a++) {
+            double vel = 0.0;
+            for (int j = 1; j < 8; j++) vel += (double)j * rhs[(8 * (N - 1) + j) * 2 + a];
+            c[a] = pts[2 * (n - 1) + a];
+            c[2 + a] = vel / h;
+        }
+        r->starts[N] = times[N];
+        r->m = N + 1;
+    }
+    r->end = times[N];
+    r->closed = closed;
+    for (int k = 1; k < 4; k++)
+        for (int i = 0; i < r->m; i++)
+            for (int j = 1; j < 8 - k + 1; j++)
+                for (int a = 0; a < 2; a++)
+                    r->coef[k][(i * 8 + j - 1) * 2 + a] = r->coef[k - 1][(i * 8 + j) * 2 + a] * (double)j;
+    rc = 0;
+done:
+    free(pts0);
+    free(pts);
+    free(times);
+    free(M);
+    free(rhs);
+    return rc;
+}
+
+/* x with A x = b for an n×n matrix given as rows, row r holding w values from column
+ * start[r] (vals[r·w …]), with nonzeros only within kl below and ku above the diagonal:
+ * Gaussian elimination with partial pivoting in band storage (row r keeps the columns
+ * [r − kl, r + kl + ku], room for the fill-in of pivoting). b (n,) overwritten by x. 0 on
+ * success, 1 singular, 2 out of memory. */
+static int mh_solve_band(int n, int w, const int *start, const double *vals, double *b) {
+    int kl = 0, ku = 0;
+    for (int r = 0; r < n; r++)
+        for (int j = 0; j < w; j++)
+            if (vals[(size_t)r * w + j] != 0.0) {
+                int c = start[r] + j;
+                if (r - c > kl) kl = r - c;
+                if (c - r > ku) ku = c - r;
+            }
+    int W = 2 * kl + ku + 1;
+    double *B = calloc((size_t)n * (size_t)W, sizeof(double));
+    if (!B) return 2;
+#define BAND(r, c) B[(size_t)(r) * W + ((c) - ((r) - kl))]
+    for (int r = 0; r < n; r++)
+        for (int j = 0; j < w; j++)
+            if (vals[(size_t)r * w + j] != 0.0) BAND(r, start[r] + j) = vals[(size_t)r * w + j];
+    int rc = 0;
+    for (int col = 0; col < n && !rc; col++) {
+        int piv = col, last = col + kl < n - 1 ? col + kl : n - 1, top = col + kl + ku < n - 1 ? col + kl + ku : n - 1;
+        for (int i = col + 1; i <= last; i++)
+            if (fabs(BAND(i, col)) > fabs(BAND(piv, col))) piv = i;
+        if (!(BAND(piv, col) != 0.0)) {
+            rc = 1;
+            break;
+        }
+        if (piv != col) {
+            for (int c = col; c <= top; c++) {
+                double t = BAND(col, c);
+                BAND(col, c) = BAND(piv, c);
+                BAND(piv, c) = t;
+            }
+            double t = b[col];
+            b[col] = b[piv];
+            b[piv] = t;
+        }
+        for (int i = col + 1; i <= last; i++) {
+            double f = BAND(i, col) / BAND(col, col);
+            if (f == 0.0) continue;
+            for (int c = col; c <= top; c++) BAND(i, c) -= f * BAND(col, c);
+            b[i] -= f * b[col];
+        }
+    }
+    for (int i = n - 1; i >= 0 && !rc; i--) {
+        double acc = b[i];
+        int top = i + kl + ku < n - 1 ? i + kl + ku : n - 1;
+        for (int c = i + 1; c <= top; c++) acc -= BAND(i, c) * b[c];
+        b[i] = acc / BAND(i, i);
+    }
+#undef BAND
+    free(B);
+    return rc;
+}
+
+/* The along-path rate profile in C (references.time_scaling.TimeMap): ρ the quintic (C^4)
+ * interpolating spline of the rates at the knots with ρ' = ρ'' = 0 at both ends (scipy's
+ * make_interp_spline, k = 5), solved piece by piece in s = (τ' − k_i)/h_i; σ = ∫ ρ from 0;
+ * stored as the four pieces σ, ρ, ρ', ρ'' (ascending in τ' − k_i) that mh_ppoly evaluates. */
+static int mh_ref_profile(const jparser *p, int ts, mh_reference *r, char *msg, size_t len) {
+    static const double fact[6] = {1, 1, 2, 6, 24, 120};
+    int n = -1, nr = -1, rc = 1;
+    double *knots = jnumbers(p, jget(p, ts, "knots"), &n), *rates = jnumbers(p, jget(p, ts, "rates"), &nr);
+    double *M = NULL, *rhs = NULL;
+    if (!knots || !rates || n < 6 || nr != n || n > 1000000) {
+        mh_ref_error(msg, len, "time_scale.knots must be at least 6 times, as many as the rates");
+        goto done;
+    }
+    if (knots[0] != 0.0) {
+        mh_ref_error(msg, len, "time_scale.knots must be finite increasing times from 0");
+        goto done;
+    }
+    for (int i = 0; i < n; i++) {
+        if (i > 0 && !(knots[i] > knots[i - 1])) {
+            mh_ref_error(msg, len, "time_scale.knots must be finite increasing times from 0");
+            goto done;
+        }
+        if (!(rates[i] > 0 && rates[i] <= 1)) {
+            mh_ref_error(msg, len, "time_scale.rates must be in (0, 1]");
+            goto done;
+        }
+    }
+    int N = n - 1, size = 6 * N, row = 0;
+    /* rows in band order: ρ' = ρ'' = 0 at the start, then per piece its two values and the
+     * continuity of derivatives 1..4 into the next, then ρ' = ρ'' = 0 at the end */
+    int *start = calloc((size_t)size, sizeof(int));
+    M = calloc((size_t)size * 12, sizeof(double));
+    rhs = calloc((size_t)size, sizeof(double));
+    r->px = malloc(sizeof(double) * (size_t)n);
+    const int deg1[4] = {7, 6, 5, 4};
+    for (int d = 0; d < 4; d++) {
+        r->pdeg[d] = deg1[d];
+        r->pc[d] = calloc((size_t)N * (size_t)deg1[d], sizeof(double));
+    }
+    if (!start || !M || !rhs || !r->px || !r->pc[0] || !r->pc[1] || !r->pc[2] || !r->pc[3]) {
+        free(start);
+        mh_ref_error(msg, len, "out of memory");
+        goto done;
+    }
+#define B_(i, j) M[(size_t)row * 12 + 6 * ((i) - start[row] / 6) + (j)]
+    for (int d = 1; d <= 2; d++, row++) {
+        start[row] = 0;
+        B_(0, d) = fact[d];
+    }
+    for (int i = 0; i < N; i++) {
+        start[row] = 6 * i;
+        B_(i, 0) = 1.0;
+        rhs[row++] = rates[i];
+        start[row] = 6 * i;
+        for (int j = 0; j < 6; j++) B_(i, j) = 1.0;
+        rhs[row++] = rates[i + 1];
+        if (i == N - 1) break;
+        double ratio = (knots[i + 1] - knots[i]) / (knots[i + 2] - knots[i + 1]);
+        for (int d = 1; d <= 4; d++, row++) {
+            start[row] = 6 * i;
+            for (int j = d; j < 6; j++) B_(i, j) = fact[j] / fact[j - d];
+            B_(i + 1, d) -= fact[d] * pow(ratio, (double)d);
+        }
+    }
+    for (int d = 1; d <= 2; d++, row++) {
+        start[row] = 6 * (N - 1);
+        for (int j = d; j < 6; j++) B_(N - 1, j) = fact[j] / fact[j - d];
+    }
+#undef B_
+    int solved = row == size ? mh_solve_band(size, 12, start, M, rhs) : 1;
+    free(start);
+    if (solved) {
+        mh_ref_error(msg, len, "the rate spline of time_scale could not be solved");
+        goto done;
+    }
+    memcpy(r->px, knots, sizeof(double) * (size_t)n);
+    double sigma0 = 0.0;
+    for (int i = 0; i < N; i++) {
+        double h = knots[i + 1] - knots[i], rho[6];
+        for (int j = 0; j < 6; j++) rho[j] = rhs[6 * i + j] / pow(h, (double)j);
+        double *S = r->pc[0] + 7 * i, *R0 = r->pc[1] + 6 * i, *R1 = r->pc[2] + 5 * i, *R2 = r->pc[3] + 4 * i;
+        S[0] = sigma0;
+        for (int j = 0; j < 6; j++) {
+            S[j + 1] = rho[j] / (double)(j + 1);
+            R0[j] = rho[j];
+        }
+        for (int j = 1; j < 6; j++) R1[j - 1] = rho[j] * (double)j;
+        for (int j = 2; j < 6; j++) R2[j - 2] = rho[j] * (double)j * (double)(j - 1);
+        double acc = 0.0, z = 1.0;
+        for (int j = 0; j < 7; j++, z *= h) acc += S[j] * z;
+        sigma0 = acc;
+    }
+    r->np_ = n;
+    r->p_end = knots[N];
+    r->sigma_end = sigma0;
+    r->rate_end = rates[N];
+    r->profile = 1;
+    rc = 0;
+done:
+    free(knots);
+    free(rates);
+    free(M);
+    free(rhs);
+    return rc;
+}
+
 static int mh_ref_time_scale(const jparser *p, int ts, mh_reference *r, char *msg, size_t len) {
     if (p->nodes[ts].type != J_OBJ) return mh_ref_error(msg, len, "time_scale must be an object");
     int f = jget(p, ts, "factor");
@@ -298,11 +809,9 @@ static int mh_ref_time_scale(const jparser *p, int ts, mh_reference *r, char *ms
             return mh_ref_error(msg, len, "time_scale.factor must be a finite number >= 1");
         r->factor = p->nodes[f].num;
     }
-    int pieces = jget(p, ts, "pieces");
-    if (jget(p, ts, "knots") >= 0 && pieces < 0)
-        return mh_ref_error(msg, len, "time_scale with knots and rates needs its prepared pieces "
-                                      "(binding.native_reference)");
-    r->scaled = !(r->factor == 1.0 && pieces < 0);
+    int pieces = jget(p, ts, "pieces"), knots = jget(p, ts, "knots");
+    r->scaled = !(r->factor == 1.0 && pieces < 0 && knots < 0);
+    if (pieces < 0 && knots >= 0) return mh_ref_profile(p, ts, r, msg, len);
     if (pieces < 0) return 0;
     int n = -1;
     r->px = jnumbers(p, jget(p, pieces, "x"), &n);
@@ -377,12 +886,17 @@ static int mh_ref_parse(double a1, double a2, double a3, const char *text, mh_re
         if (jpositive(&p, root, "radius", &r->radius, msg, len) || jpositive(&p, root, "speed", &r->speed, msg, len))
             goto done;
         r->clockwise = cw >= 0 && p.nodes[cw].type == J_BOOL && p.nodes[cw].num != 0.0;
+    } else if (kl == 8 && !strncmp(k, "polyline", 8)) {
+        r->kind = REF_PIECEWISE;
+        if (mh_ref_polyline(&p, root, r, msg, len)) goto done;
+    } else if (kl == 9 && !strncmp(k, "waypoints", 9)) {
+        r->kind = REF_PIECEWISE;
+        if (mh_ref_waypoints(&p, root, r, msg, len)) goto done;
     } else if (kl == 9 && !strncmp(k, "piecewise", 9)) {
         r->kind = REF_PIECEWISE;
         if (mh_ref_piecewise(&p, root, r, msg, len)) goto done;
     } else {
-        rc = mh_ref_error(msg, len, "kind must be eight, circle or piecewise (polyline and waypoints as "
-                                    "the piecewise form of binding.native_reference)");
+        rc = mh_ref_error(msg, len, "kind must be eight, circle, polyline, waypoints or piecewise");
         goto done;
     }
     int ts = jget(&p, root, "time_scale");
