@@ -316,6 +316,47 @@ def test_a_reference_that_is_not_one_is_refused(native_fmus):
         assert s.fmu.getString([vr]) == [b""] or s.fmu.getString([vr]) == [""]
 
 
+def test_parameters_map_onto_mh_config_by_name(tmp_path):
+    """fmu_config_map.h: by name, c1 … c5 onto c[5]; a parameter the core has no field for is kept
+    at its start value only; a field of another type fails the build."""
+    header = tmp_path / "mhhinf.h"
+    header.write_text("typedef struct {\n  double m, c[2]; /* kg */\n  int grid;\n  const char *reference;\n"
+                      "} mh_config;\n")
+
+    def var(name: str, kind: str = "Real") -> native.Variable:
+        return native.Variable(name, 0, kind, "parameter", "fixed", "1")
+
+    params = [var("m"), var("c1"), var("c2"), var("grid", "Integer"), var("reference", "String"), var("new")]
+    text, unmapped = native.config_map_header(params, header)
+    assert "offsetof(mh_config, c) + 1 * sizeof(double)" in text and unmapped == ["new"]
+    assert "{FMU_VR_new, 0, FMU_MAP_START_ONLY}" in text
+    assert "{FMU_VR_grid, offsetof(mh_config, grid), FMU_MAP_INT}" in text
+    with pytest.raises(native.NativeBuildError, match="grid"):
+        native.config_map_header([var("grid")], header)  # a Real onto an int field
+
+
+def test_a_parameter_the_core_lacks_takes_its_start_value_only(native_fmus):
+    unzipped = extracted(native_fmus[CONTROLLER])
+    generated = (unzipped / "sources" / "fmu_config_map.h").read_text()
+    only = re.findall(r"FMU_VR_(\w+), 0, FMU_MAP_START_ONLY", generated)
+    if not only:
+        pytest.skip("the core takes every parameter of the twin")
+    with Slave(native_fmus[CONTROLLER], "only") as s:
+        s.fmu.setupExperiment(startTime=0.0)
+        s.fmu.enterInitializationMode()
+        for name in only:
+            v = s.variables[name]
+            if v.type == "String":
+                assert status_of(s.fmu.setString, [v.valueReference], [v.start or ""]) == OK
+                assert status_of(s.fmu.setString, [v.valueReference], [(v.start or "") + "x"]) == ERROR
+            else:
+                setter = s.fmu.setInteger if v.type == "Integer" else s.fmu.setReal
+                start = int(v.start) if v.type == "Integer" else float(v.start)
+                assert status_of(setter, [v.valueReference], [start]) == OK
+                assert status_of(setter, [v.valueReference], [start + 1]) == ERROR
+            assert any(names_variable(m, name) for m in s.logged(ERROR))
+
+
 def test_wrong_guid_and_garbled_states_are_refused(native_fmus):
     path = native_fmus[PLANT]
     md = read_model_description(str(path))
