@@ -31,7 +31,8 @@ LAYERS: list[list[tuple[str, str, str]]] = [
       "the scenario files")],
     [("cosim/ (top level)", "run, system, engine, fmu_build, reference_check",
       "one run, the Python engine, the FMU build")],
-    [("cosim/export/", "ssp, crosscheck, ecos, signal_source", "the scenario for other tools"),
+    [("cosim/export/", "ssp, osp, crosscheck, ecos, libcosim, signal_source",
+      "the scenario for other tools"),
      ("cosim/campaign/", "spec, sweep, report, cli", "many runs of one scenario")],
     [("cosim/cli.py", "wmr-cosim", "the command line")],
 ]
