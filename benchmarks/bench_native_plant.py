@@ -7,7 +7,8 @@ paper's integration step (1 ms, ten RK4 steps a communication step of 0.01 s): o
 master does it (set the four inputs, get the seven outputs, fmi2DoStep), and fmi2DoStep alone.
 The two FMUs are timed interleaved, block by block (``--steps`` steps a block, ``--repeat``
 blocks each); the report gives the median over the blocks of the mean time per step and the
-ratio of the medians. Builds the FMUs if needed.
+ratio of the medians. Last, where the native step's time goes: fmi2DoStep called through the
+bare ctypes function (no fmpy wrapper, no master wrapper). Builds the FMUs if needed.
 """
 
 from __future__ import annotations
@@ -17,6 +18,9 @@ import statistics
 import time
 from collections.abc import Callable
 from pathlib import Path
+
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
 
 from cosim.fmu_build import DEFAULT_OUT, build
 from cosim.master.slave import Slave
@@ -58,6 +62,28 @@ def block(step: Callable[[int], None], n0: int, steps: int) -> float:
     return (time.perf_counter() - t0) / steps
 
 
+def bare_do_step(path: Path, steps: int, repeat: int) -> list[float]:
+    """Mean time [s] of fmi2DoStep through the bare ctypes function, per block."""
+    md = read_model_description(str(path))
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)),
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="bare")
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    do_step, component = fmu._functions["fmi2DoStep"], fmu.component  # the ctypes function itself
+    times, n = [], 0
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for k in range(n, n + steps):
+            do_step(component, k * H, H, 1)
+        times.append((time.perf_counter() - t0) / steps)
+        n += steps
+    fmu.terminate()
+    fmu.freeInstance()
+    return times
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=2000, help="steps a block (default 2000)")
@@ -89,6 +115,8 @@ def main() -> None:
     finally:
         for slave in slaves.values():
             slave.free()
+    bare = statistics.median(bare_do_step(paths["WMRPlantNative"], args.steps, args.repeat))
+    print(f"WMRPlantNative fmi2DoStep through the bare ctypes function: median {bare * 1e6:.2f} us/step")
 
 
 if __name__ == "__main__":
