@@ -623,8 +623,10 @@ def test_closed_loop_of_both_native_fmus_has_the_python_engines_status_at_every_
 @pytest.mark.xfail(strict=True, reason=(
     "measured with the core of a1c6fd3: torques differ by up to 1.2e-4 N.m and positions by 6.0e-6 m "
     "(largest near t = 1 s); already at t = 0, with the same measurement, the torque differs by 3.5e-7 "
-    "N.m, so the difference starts in the core's solution of (31) at the first instant (not in the "
-    "robot, which is bitwise equal) and grows through the loop: for the core to trace (issue 16, item 4)"))
+    "N.m (status 7 there, a relaxed instant), the FMU's torque equals the core's through "
+    "fmus/native/controller/binding.py to the bit, so the difference starts in the core's solution of (31) "
+    "at the first instant (not in the adapter, nor in the robot, bitwise equal) and grows through the "
+    "loop: for the core to trace (issue 16, item 4)"))
 def test_closed_loop_of_both_native_fmus_equals_the_python_engine_to_1e6(native_loop):
     got = native_loop["got"]
     d_state = np.max(np.abs(got[:, :5] - native_loop["state"]))
