@@ -148,8 +148,8 @@ def test_calls_on_a_freed_instance_are_refused_before_they_reach_the_fmu(built_f
 
 
 def test_extracted_copies_of_old_builds_are_pruned(built_fmus: dict[str, Path], tmp_path: Path) -> None:  # noqa: F811
-    """Each build of an FMU is extracted once beside it; folders of other builds of the same FMU
-    unused for a day go, recent ones and other FMUs' stay."""
+    """Each build of an FMU is extracted once beside it; folders without a lock file (an earlier
+    version's) unused for a day go, of any FMU, recent ones stay."""
     from cosim.master.slave import STALE_AFTER, extracted
 
     fmu = tmp_path / "WMRPlant.fmu"
@@ -165,7 +165,7 @@ def test_extracted_copies_of_old_builds_are_pruned(built_fmus: dict[str, Path], 
         os.utime(folder, (past, past))
     target = Path(extracted(fmu))
     assert target.parent == cache and (target / "modelDescription.xml").is_file()
-    assert not old.exists() and recent.is_dir() and other.is_dir()
+    assert not old.exists() and not other.exists() and recent.is_dir()
     assert Path(extracted(fmu)) == target  # the same build: the same folder, extracted once
 
 
@@ -412,3 +412,81 @@ def test_every_output_a_plan_reads_keeps_its_value_for_the_rest_of_the_point(dat
         for i in steps:
             steps[i] += 1
     assert [row[1:] for row in rows] == want
+
+
+def _build(fmu: Path, folder: Path, n: int) -> Path:
+    """``fmu`` copied into ``folder`` as build ``n``: the same FMU with another zip comment, so
+    another content hash."""
+    import shutil
+    import zipfile
+
+    folder.mkdir(exist_ok=True)
+    copy = folder / fmu.name
+    shutil.copy(fmu, copy)
+    with zipfile.ZipFile(copy, "a") as archive:
+        archive.comment = f"build {n}".encode()
+    return copy
+
+
+def _extract_elsewhere(fmu: Path) -> tuple[subprocess.Popen, str]:
+    """Another process that extracts ``fmu`` (cosim.master.slave.extracted) and lives on until
+    its stdin is closed: (the process, the folder it uses)."""
+    code = ("import sys; from pathlib import Path; from cosim.master.slave import extracted; "
+            "print(extracted(Path(sys.argv[1])), flush=True); sys.stdin.read()")
+    process = subprocess.Popen([sys.executable, "-c", code, str(fmu)], cwd=ROOT, text=True,
+                               stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+    assert process.stdout is not None
+    return process, process.stdout.readline().strip()
+
+
+def _end(process: subprocess.Popen) -> None:
+    assert process.stdin is not None
+    process.stdin.close()
+    assert process.wait(timeout=60) == 0
+
+
+def test_extracted_builds_no_process_uses_are_removed(built_fmus, tmp_path: Path) -> None:  # noqa: F811
+    """build/fmus/.extracted holds the builds in use, not one folder per build ever made: each
+    new build extracted removes the folders of the others that no live process holds (they were
+    kept for a day), and keeps those that one does, until it ends."""
+    fmus = tmp_path / "fmus"
+    cache = fmus / ".extracted"
+    for n in range(3):  # builds used by processes that ended: only the newest is left
+        process, folder = _extract_elsewhere(_build(built_fmus["WMRPlant"], fmus, n))
+        _end(process)
+        assert [p.name for p in cache.iterdir()] == [Path(folder).name]
+    holder, held = _extract_elsewhere(_build(built_fmus["WMRPlant"], fmus, 3))
+    try:
+        process, newer = _extract_elsewhere(_build(built_fmus["WMRPlant"], fmus, 4))
+        _end(process)
+        assert sorted(p.name for p in cache.iterdir()) == sorted({Path(held).name, Path(newer).name})
+    finally:
+        _end(holder)
+    from cosim.master.slave import extracted
+
+    mine = extracted(_build(built_fmus["WMRPlant"], fmus, 5))  # held by this process from now on
+    assert [p.name for p in cache.iterdir()] == [Path(mine).name]
+    assert (Path(mine) / "modelDescription.xml").is_file()
+    assert extracted(fmus / "WMRPlant.fmu") == mine  # once per build
+
+
+def test_staging_folders_of_extractions_that_died_are_removed(built_fmus, tmp_path: Path) -> None:  # noqa: F811
+    """A staging folder whose extraction died (its lock file unheld) goes with the next new build;
+    one without a lock file (an earlier version's) only when unused for STALE_AFTER; anything
+    else in the folder stays."""
+    from cosim.master.slave import IN_USE, STALE_AFTER, extracted
+
+    fmus = tmp_path / "fmus"
+    cache = fmus / ".extracted"
+    cache.mkdir(parents=True)
+    died = cache / ".WMRPlant-k3x9_q2a"
+    died.mkdir()
+    (died / IN_USE).touch()
+    old, recent = cache / "WMRPlant-0123456789ab", cache / ".WMRPlant-abcdefgh"
+    for folder in (old, recent):
+        folder.mkdir()
+    long_ago = time.time() - STALE_AFTER - 60
+    os.utime(old, (long_ago, long_ago))
+    (cache / "notes").mkdir()
+    mine = extracted(_build(built_fmus["WMRPlant"], fmus, 0))
+    assert sorted(p.name for p in cache.iterdir()) == sorted([Path(mine).name, recent.name, "notes"])

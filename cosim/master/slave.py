@@ -36,23 +36,40 @@ from fmpy.fmi2 import (
 )
 from fmpy.model_description import ModelDescription, ScalarVariable
 
+try:
+    import fcntl
+except ImportError:  # not a POSIX system: extracted folders are kept by age only
+    fcntl = None  # type: ignore[assignment]
+
 STATUS_NAMES = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 
 
-#: The extracted copies of other builds of an FMU that no process has used for this long
-#: are removed when a build is extracted [s].
+#: Extracted folders without a lock file (made by an earlier version, or an extraction that
+#: died before it made one) that nothing has used for this long are removed when a build is
+#: extracted [s].
 STALE_AFTER = 24 * 3600.0
+
+#: The file in each extracted folder that the processes using the folder hold a shared lock on.
+IN_USE = ".in-use"
+
+#: The lock files this process holds open, by folder: a lock lasts as long as its descriptor.
+_held: dict[str, int] = {}
+
+_BUILD = re.compile(r"[^.].*-[0-9a-f]{12}")  # <FMU name>-<content hash>
+_STAGING = re.compile(r"\..+-[a-z0-9_]{8}")  # .<FMU name>-<tempfile.mkdtemp's random part>
 
 
 def extracted(path: Path) -> str:
     """The FMU extracted once into ``<its folder>/.extracted/<name>-<content hash>/``.
 
-    Kept, not deleted after use: pythonfmu FMUs of one build share their vendored package
-    in the interpreter's module table, imported from the folder of the first one loaded,
-    so those folders must outlive every instance of the process. Keyed by content, a
-    rebuilt FMU gets a new folder; each use marks its folder as used (its modification
-    time), and when a new build is extracted, the folders of other builds of the same FMU
-    unused for :data:`STALE_AFTER` are removed.
+    Kept while any process uses it: pythonfmu FMUs of one build share their vendored package
+    in the interpreter's module table, imported from the folder of the first one loaded, so
+    those folders must outlive every instance of the process. Each process that uses a folder
+    holds a shared lock on its :data:`IN_USE` file until it exits (the system drops the locks
+    of a process that ends, however it ends). Keyed by content, a rebuilt FMU gets a new
+    folder; when one is extracted, every other folder in ``.extracted`` that no process holds
+    is removed (builds of any FMU, and the staging folders of extractions that died), so the
+    folder holds the builds in use and no more.
     """
     path = path.resolve()
     digest = hashlib.sha256(path.read_bytes()).hexdigest()[:12]
@@ -63,28 +80,99 @@ def extracted(path: Path) -> str:
         cache = Path(tempfile.gettempdir()) / "wmr-cosim-extracted"
         cache.mkdir(parents=True, exist_ok=True)
     target = cache / f"{path.stem}-{digest}"
-    if not target.is_dir():
-        partial = Path(tempfile.mkdtemp(prefix=f".{path.stem}-", dir=target.parent))
-        extract(str(path), str(partial))
-        try:
-            partial.rename(target)
-        except OSError:  # another process got there first
-            shutil.rmtree(partial, ignore_errors=True)
-        _prune(cache, path.stem, target)  # a new build: the folders of old ones may go
+    for _ in range(10):  # a folder removed by another process between the test and the lock: again
+        if not target.is_dir():
+            partial = Path(tempfile.mkdtemp(prefix=f".{path.stem}-", dir=target.parent))
+            if not _hold(partial):  # no other process removes it while it is being extracted
+                continue  # (one did, at once)
+            try:
+                extract(str(path), str(partial))
+            except BaseException:
+                _release(partial)
+                shutil.rmtree(partial, ignore_errors=True)
+                raise
+            try:
+                partial.rename(target)
+                fd = _held.pop(str(partial), None)
+                if fd is not None:  # the same lock file, in the folder's new place
+                    _held[str(target)] = fd
+            except OSError:  # another process got there first
+                shutil.rmtree(partial, ignore_errors=True)
+            finally:
+                _release(partial)
+            _prune(cache, target)  # a new build: the folders no process uses may go
+        if _hold(target):
+            break
+    else:
+        raise OSError(f"{target}: removed by other processes as often as it was extracted")
     with contextlib.suppress(OSError):
         os.utime(target)  # used now
     return str(target)
 
 
-def _prune(cache: Path, stem: str, keep: Path) -> None:
-    """Remove the extracted folders of other builds of ``stem`` unused for STALE_AFTER."""
-    name = re.compile(re.escape(stem) + r"-[0-9a-f]{12}")
+def _hold(folder: Path) -> bool:
+    """Hold a shared lock on ``folder``'s :data:`IN_USE` file for the rest of the process;
+    False if the folder was removed meanwhile. Where files cannot be locked: True, unlocked."""
+    key = str(folder)
+    if key in _held:
+        return True
+    if fcntl is None:  # no locks (not a POSIX system): kept as before, by age
+        return folder.is_dir()
+    try:
+        fd = os.open(folder / IN_USE, os.O_RDWR | os.O_CREAT, 0o666)
+    except FileNotFoundError:  # the folder is gone
+        return False
+    except OSError:  # a folder this process may read but not write
+        return folder.is_dir()
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH)  # waits while a _prune holds it to remove the folder
+        here = os.stat(folder / IN_USE)
+        there = os.fstat(fd)
+    except FileNotFoundError:  # removed while this waited
+        os.close(fd)
+        return False
+    except OSError:  # no locks on this file system: kept as before, by age
+        os.close(fd)
+        return True
+    if (here.st_dev, here.st_ino) != (there.st_dev, there.st_ino):
+        os.close(fd)
+        return False
+    _held[key] = fd
+    return True
+
+
+def _release(folder: Path) -> None:
+    fd = _held.pop(str(folder), None)
+    if fd is not None:
+        os.close(fd)
+
+
+def _prune(cache: Path, keep: Path) -> None:
+    """Remove the folders of ``cache`` other than ``keep`` that no process holds: builds, and
+    staging folders of extractions that died; those without a lock file only when unused for
+    :data:`STALE_AFTER`."""
     now = time.time()
     for folder in cache.iterdir():
+        if folder == keep or str(folder) in _held or not (
+            _BUILD.fullmatch(folder.name) or _STAGING.fullmatch(folder.name)
+        ):
+            continue
         with contextlib.suppress(OSError):
-            if (folder != keep and name.fullmatch(folder.name) and folder.is_dir()
-                    and now - folder.stat().st_mtime > STALE_AFTER):
+            if not folder.is_dir() or folder.is_symlink():
+                continue
+            try:
+                if fcntl is None:
+                    raise FileNotFoundError
+                fd = os.open(folder / IN_USE, os.O_RDWR)
+            except FileNotFoundError:
+                if now - folder.stat().st_mtime > STALE_AFTER:
+                    shutil.rmtree(folder, ignore_errors=True)
+                continue
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # BlockingIOError: in use
                 shutil.rmtree(folder, ignore_errors=True)
+            finally:
+                os.close(fd)
 
 
 @dataclass(frozen=True)
