@@ -25,8 +25,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.engine import make_reference
+from cosim.engine import LoopObjects, build_objects, make_reference, run_python
 from cosim.scenario.format import load_scenario
+from fmu_controller.base import ControllerOutput
 from fmu_controller.config import MHHinfConfig
 from fmu_controller.linearisation import ErrorModel, state_matrix
 from fmu_controller.lmi import HinfLMI, LMIData, LMISolution, unpack
@@ -49,6 +50,42 @@ TAU_BOUND = {
     "fault_heavy_robot": 1e-7,
     "step_disturbance": 1e-8,
 }
+
+
+def python_run(scenario: str | Path, native: binding.NativeCore | None = None) -> list[tuple]:
+    """The scenario run by the Python engine with MovingHorizonHinf, the native core (if given)
+    fed the same measurement at every communication point: [(t, ξ (5,), Python's output,
+    the core's output or None, whether Python's solves at t went to Clarabel)], one per
+    point. The closed loop is Python's."""
+    sc = load_scenario(Path(scenario))
+    objects = build_objects(sc)
+    py = objects.controller
+    rows: list[tuple] = []
+
+    class Tee:
+        def reset(self) -> None:
+            py.reset()
+            if native is not None:
+                native.reset()
+
+        def evaluate(self, t: float, xi: np.ndarray) -> ControllerOutput:
+            n = len(py.records)
+            a = py.evaluate(t, xi)
+            b = None if native is None else native.evaluate(t, xi)
+            clarabel = any(s.solver == "clarabel" for r in py.records[n:] for s in r.solutions)
+            rows.append((t, np.array(xi, dtype=float), a, b, clarabel))
+            return a
+
+    run_python(sc, objects=LoopObjects(objects.reference, Tee(), objects.robot))
+    return rows
+
+
+def write_trajectory(scenario: str | Path, path: str | Path) -> None:
+    """The measured trajectory of a Python run as lines "t x y phi v omega" (%.17g)."""
+    rows = python_run(scenario)
+    with open(path, "w", encoding="ascii") as f:
+        for t, xi, *_ in rows:
+            f.write(" ".join(f"{v:.17g}" for v in (t, *xi)) + "\n")
 
 
 @pytest.fixture(scope="module")
@@ -267,7 +304,7 @@ def _compare(lib, scenario: str, prepared: bool = True) -> tuple[float, float, l
     """Same status, solves, ξ_d at every point; γ, ε, the Lyapunov ratio close. Returns the largest
     torque difference before and from the first instant where Python's solves went to Clarabel."""
     core = _scenario_core(lib, scenario, prepared)
-    rows = binding.python_run(SCENARIOS / f"{scenario}.toml", core)
+    rows = python_run(SCENARIOS / f"{scenario}.toml", core)
     before = after = 0.0
     handed_over = False
     for t, _, a, b, clarabel in rows:
@@ -295,7 +332,7 @@ def _compare(lib, scenario: str, prepared: bool = True) -> tuple[float, float, l
 
 @pytest.fixture(scope="module")
 def paper_rows(lib) -> list[tuple]:
-    return binding.python_run(SCENARIOS / "paper_fig4.toml", _core(lib))
+    return python_run(SCENARIOS / "paper_fig4.toml", _core(lib))
 
 
 def test_paper_run_equal_python(lib) -> None:
@@ -418,7 +455,7 @@ def test_sanitiser_build_time_scaled_waypoints(tmp_path: Path, sanitiser) -> Non
     map and the heading cache under ASan + UBSan."""
     sc = load_scenario(SCENARIOS / "reference_waypoints_scaled.toml")
     definition = sc.reference.definition or sc.reference.plain()
-    rows = binding.python_run(SCENARIOS / "reference_waypoints_scaled.toml")
+    rows = python_run(SCENARIOS / "reference_waypoints_scaled.toml")
     for reference in (binding.native_reference(definition, sc.controller.model), json.dumps(definition)):
         proc = _sanitised(tmp_path, rows, reference)
         assert proc.returncode == 0, proc.stdout + proc.stderr

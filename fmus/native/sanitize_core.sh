@@ -21,7 +21,7 @@ traj=${1:-}
 if [ -z "$traj" ]; then
     traj="$out/paper_fig4.txt"
     (cd "$repo" && "${PYTHON:-/work/venv/bin/python}" -c \
-        "import sys; from fmus.native.controller.binding import write_trajectory; write_trajectory(*sys.argv[1:])" \
+        "import sys; sys.path.insert(0, 'tests'); from test_native_core import write_trajectory; write_trajectory(*sys.argv[1:])" \
         scenarios/paper_fig4.toml "$traj")
 fi
 ASAN_OPTIONS=detect_leaks=1:abort_on_error=0:exitcode=99 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \

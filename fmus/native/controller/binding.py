@@ -312,6 +312,15 @@ class NativeCore:
             raise NativeError(code, "bad form")
         return values[: nnz.value].copy(), h[: m.value].copy(), c[: n.value].copy()
 
+    def verdicts(self) -> dict[str, int]:
+        """How the core's solves ended since it was made: optimum, checked last iterate, certified
+        infeasible, no point (mh_solver_verdicts)."""
+        counts = (ctypes.c_long * 4)()
+        self.lib.mh_solver_verdicts(self.handle, counts)
+        return dict(
+            zip(("optimal", "checked_iterate", "infeasible", "none"), (int(x) for x in counts), strict=True)
+        )
+
     def check_point(
         self,
         A: np.ndarray,
@@ -336,58 +345,6 @@ class NativeCore:
                 _p(z),
             )
         )
-
-
-def python_run(scenario: str | Path, native: NativeCore | None = None) -> list[tuple]:
-    """The scenario run by the Python engine with MovingHorizonHinf, the native core (if given)
-    fed the same measurement at every communication point: [(t, ξ (5,), Python's output,
-    the core's output or None, whether Python's solves at t went to Clarabel)], one per
-    point. The closed loop is Python's."""
-    from cosim.engine import LoopObjects, build_objects, run_python
-    from cosim.scenario.format import load_scenario
-
-    sc = load_scenario(Path(scenario))
-    objects = build_objects(sc)
-    py = objects.controller
-    rows: list[tuple] = []
-
-    class Tee:
-        def reset(self) -> None:
-            py.reset()
-            if native is not None:
-                native.reset()
-
-        def evaluate(self, t: float, xi: np.ndarray) -> ControllerOutput:
-            n = len(py.records)
-            a = py.evaluate(t, xi)
-            b = None if native is None else native.evaluate(t, xi)
-            clarabel = any(s.solver == "clarabel" for r in py.records[n:] for s in r.solutions)
-            rows.append((t, np.array(xi, dtype=float), a, b, clarabel))
-            return a
-
-    run_python(sc, objects=LoopObjects(objects.reference, Tee(), objects.robot))
-    return rows
-
-
-def write_trajectory(scenario: str | Path, path: str | Path) -> None:
-    """The measured trajectory of a Python run as lines "t x y phi v omega" (%.17g)."""
-    rows = python_run(scenario)
-    with open(path, "w", encoding="ascii") as f:
-        for t, xi, *_ in rows:
-            f.write(" ".join(f"{v:.17g}" for v in (t, *xi)) + "\n")
-
-
-def _verdicts(self: NativeCore) -> dict[str, int]:
-    """How the core's solves ended since it was made: optimum, checked last iterate, certified
-    infeasible, no point (mh_solver_verdicts)."""
-    counts = (ctypes.c_long * 4)()
-    self.lib.mh_solver_verdicts(self.handle, counts)
-    return dict(
-        zip(("optimal", "checked_iterate", "infeasible", "none"), (int(x) for x in counts), strict=True)
-    )
-
-
-NativeCore.verdicts = _verdicts  # type: ignore[attr-defined]
 
 
 def native_reference(definition: dict, robot: object) -> str:
