@@ -279,6 +279,10 @@ def test_reference_string_refused_with_reason(lib) -> None:
     for text, why in [
         ("{", "not a JSON object"),
         ('{"kind": "spiral"}', "kind must be"),
+        (
+            '{"kind": "circle", "radius": 1, "speed": 1, "colour": 3}',
+            "a circle reference has no parameter colour",
+        ),
         ('{"kind": "circle", "radius": -1, "speed": 1}', "radius must be a positive"),
         ('{"kind": "waypoints", "points": [[0, 0]], "speed": 1}', "points must be at least 2"),
         ('{"kind": "eight", "a1": 2, "a2": 0.5, "a3": 7, "time_scale": {"factor": 0.5}}', "factor"),

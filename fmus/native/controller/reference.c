@@ -215,6 +215,22 @@ static int jat(const jparser *p, int a, int i) {
     return c;
 }
 
+/* 0 if every key of object o is one of the NULL-terminated list, else 1 with msg naming it */
+static int jonly(const jparser *p, int o, const char *const *keys, const char *what, char *msg, size_t len) {
+    for (int k = p->nodes[o].first; k >= 0; k = p->nodes[p->nodes[k].next].next) {
+        int known = 0;
+        for (const char *const *q = keys; *q && !known; q++)
+            known = (size_t)p->nodes[k].len == strlen(*q) && !strncmp(p->nodes[k].str, *q, strlen(*q));
+        if (!known) {
+            if (msg && len)
+                snprintf(msg, len, "parameter reference: a %s reference has no parameter %.*s", what,
+                         p->nodes[k].len < 40 ? p->nodes[k].len : 40, p->nodes[k].str);
+            return 1;
+        }
+    }
+    return 0;
+}
+
 /* ---- the kinds -------------------------------------------------------------------------------- */
 
 static int mh_ref_error(char *msg, size_t len, const char *what) {
@@ -801,7 +817,9 @@ done:
 }
 
 static int mh_ref_time_scale(const jparser *p, int ts, mh_reference *r, char *msg, size_t len) {
+    static const char *const ts_keys[] = {"factor", "knots", "rates", "pieces", NULL};
     if (p->nodes[ts].type != J_OBJ) return mh_ref_error(msg, len, "time_scale must be an object");
+    if (jonly(p, ts, ts_keys, "time_scale of a", msg, len)) return 1;
     int f = jget(p, ts, "factor");
     r->factor = 1.0;
     if (f >= 0) {
@@ -875,6 +893,19 @@ static int mh_ref_parse(double a1, double a2, double a3, const char *text, mh_re
     }
     const char *k = p.nodes[kind].str;
     int kl = p.nodes[kind].len;
+    static const char *const eight_keys[] = {"kind", "time_scale", "a1", "a2", "a3", NULL};
+    static const char *const circle_keys[] = {"kind", "time_scale", "radius", "speed", "clockwise", NULL};
+    static const char *const poly_keys[] = {"kind", "time_scale", "points", "speed", "turn_distance", "closed", NULL};
+    static const char *const way_keys[] = {"kind", "time_scale", "points", "speed", "closed", NULL};
+    static const char *const pw_keys[] = {"kind", "time_scale", "starts", "end", "closed", "coefficients", NULL};
+    const char *const *keys = (kl == 5 && !strncmp(k, "eight", 5))       ? eight_keys
+                              : (kl == 6 && !strncmp(k, "circle", 6))    ? circle_keys
+                              : (kl == 8 && !strncmp(k, "polyline", 8))  ? poly_keys
+                              : (kl == 9 && !strncmp(k, "waypoints", 9)) ? way_keys
+                                                                         : pw_keys;
+    char kind_name[16];
+    snprintf(kind_name, sizeof kind_name, "%.*s", kl < 15 ? kl : 15, k);
+    if (jonly(&p, root, keys, kind_name, msg, len)) goto done;
     if (kl == 5 && !strncmp(k, "eight", 5)) {
         r->kind = REF_EIGHT;
         if (jpositive(&p, root, "a1", &r->a1, msg, len) || jpositive(&p, root, "a2", &r->a2, msg, len) ||
