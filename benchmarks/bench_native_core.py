@@ -24,7 +24,7 @@ from cosim.scenario.format import load_scenario
 from fmus.native.controller import binding
 
 
-def one_run(lib, scenario: Path) -> tuple[list[float], list[float]]:
+def one_run(lib, scenario: Path) -> tuple[list[float], list[float], list[float], list[float]]:
     sc = load_scenario(scenario)
     objects = build_objects(sc)
     py = objects.controller
@@ -32,6 +32,8 @@ def one_run(lib, scenario: Path) -> tuple[list[float], list[float]]:
     core = binding.NativeCore(lib, spec.config, spec.model)
     t_py: list[float] = []
     t_c: list[float] = []
+    cpu_py: list[float] = []
+    cpu_c: list[float] = []
 
     class Timed:
         def reset(self) -> None:
@@ -39,18 +41,20 @@ def one_run(lib, scenario: Path) -> tuple[list[float], list[float]]:
             core.reset()
 
         def evaluate(self, t: float, xi: np.ndarray):
-            s0 = time.perf_counter()
+            c0, s0 = time.thread_time(), time.perf_counter()
             out = py.evaluate(t, xi)
-            s1 = time.perf_counter()
+            c1, s1 = time.thread_time(), time.perf_counter()
             core.evaluate(t, xi)
-            s2 = time.perf_counter()
+            c2, s2 = time.thread_time(), time.perf_counter()
             t_py.append(s1 - s0)
             t_c.append(s2 - s1)
+            cpu_py.append(c1 - c0)
+            cpu_c.append(c2 - c1)
             return out
 
     run_python(sc, objects=LoopObjects(objects.reference, Timed(), objects.robot))
     core.close()
-    return t_py, t_c
+    return t_py, t_c, cpu_py, cpu_c
 
 
 def main() -> None:
@@ -62,20 +66,29 @@ def main() -> None:
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         lib = binding.load(binding.build(Path(tmp)))
-        all_py: list[float] = []
-        all_c: list[float] = []
+        sums: list[list[float]] = [[], [], [], []]
         for _ in range(args.repeat):
-            t_py, t_c = one_run(lib, args.scenario)
-            all_py += t_py
-            all_c += t_c
-    py, c = np.array(all_py) * 1e3, np.array(all_c) * 1e3
-    print(f"{args.scenario.name}: {len(c)} instants ({args.repeat} runs)")
-    for name, x in (("C core", c), ("MovingHorizonHinf", py)):
+            for acc, new in zip(sums, one_run(lib, args.scenario), strict=True):
+                acc += new
+    py, c, cpu_py, cpu_c = (np.array(x) * 1e3 for x in sums)
+    print(
+        f"{args.scenario.name}: {len(c)} instants ({args.repeat} runs); wall time (perf_counter), "
+        "and the thread's CPU time (thread_time), less sensitive to other load"
+    )
+    for name, x in (
+        ("C core", c),
+        ("MovingHorizonHinf", py),
+        ("C core, CPU", cpu_c),
+        ("MovingHorizonHinf, CPU", cpu_py),
+    ):
         print(
-            f"  {name:18s} median {np.median(x):.3f} ms  p99 {np.percentile(x, 99):.3f} ms  "
+            f"  {name:24s} median {np.median(x):.3f} ms  p99 {np.percentile(x, 99):.3f} ms  "
             f"max {x.max():.3f} ms"
         )
-    print(f"  ratio of medians (Python / C): {np.median(py) / np.median(c):.1f}")
+    print(
+        f"  ratio of medians (Python / C): wall {np.median(py) / np.median(c):.2f}, "
+        f"CPU {np.median(cpu_py) / np.median(cpu_c):.2f}"
+    )
 
 
 if __name__ == "__main__":
