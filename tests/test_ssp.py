@@ -24,6 +24,7 @@ FMUs' InitialUnknowns.
 from __future__ import annotations
 
 import json
+import os
 import re
 import xml.etree.ElementTree as ET
 import zipfile
@@ -174,11 +175,13 @@ def test_an_event_on_a_free_input_travels_with_the_signals(fmu_dir: Path, tmp_pa
     assert [event_from_definition(d) for d in json.loads(text["events"] or "")] == [event.event]
 
 
-#: The SSP 1.0 schemas (their README says how to validate with them).
-SCHEMAS = Path(__file__).resolve().parents[2] / "shared" / "schemas" / "ssp"
+#: The SSP 1.0 schemas (their README says how to validate with them): $SSP_SCHEMAS, else
+#: ../shared/schemas/ssp beside the checkout.
+SCHEMAS = Path(os.environ.get("SSP_SCHEMAS") or Path(__file__).resolve().parents[2] / "shared/schemas/ssp")
 
 
-@pytest.mark.skipif(not (SCHEMAS / "SystemStructureDescription.xsd").is_file(), reason=f"no {SCHEMAS}")
+@pytest.mark.skipif(not (SCHEMAS / "SystemStructureDescription.xsd").is_file(),
+                    reason=f"no SSP schemas at {SCHEMAS} (set SSP_SCHEMAS)")
 @pytest.mark.parametrize("name", ["paper_fig4", "paper_fig4_dfl_a", "step_disturbance"])
 def test_ssd_is_valid_against_the_ssp_schemas(name: str, fmu_dir: Path, tmp_path: Path) -> None:
     from lxml import etree
