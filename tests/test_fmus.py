@@ -185,9 +185,17 @@ def base_units(unit: str) -> dict[str, int]:
     return {k: v for k, v in exponents.items() if v}
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", [*NAMES, "SignalSource"])
 def test_fmu_validates(built_fmus, name):
     assert validate_fmu(str(built_fmus[name])) == []
+
+
+def test_signal_source_declares_what_its_output_starts_from(built_fmus):
+    """The disturbance source's y depends on no input (it has none) and, in initialisation mode,
+    on its String parameters signals and events only."""
+    md = read_model_description(str(built_fmus["SignalSource"]))
+    assert [(u.variable.name, u.dependencies) for u in md.outputs] == [("y", [])]
+    assert declared_initial_dependencies(md) == {"y": {"signals", "events"}}
 
 
 @pytest.mark.parametrize("name", NAMES)
