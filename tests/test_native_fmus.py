@@ -83,6 +83,19 @@ def status_of(call, *args) -> int:
     return OK
 
 
+def initialize(slave: Slave, values: dict, start_time: float = 0.0) -> None:
+    """Slave.initialize with String values too (set with fmi2SetString)."""
+    texts = {k: v for k, v in values.items() if isinstance(v, str)}
+    assert slave.fmu is not None
+    slave.fmu.setupExperiment(startTime=start_time)
+    slave.fmu.enterInitializationMode()
+    slave.set({k: v for k, v in values.items() if k not in texts})
+    if texts:
+        slave.fmu.setString([slave.variables[k].valueReference for k in texts], list(texts.values()))
+    slave.fmu.exitInitializationMode()
+    slave.time = start_time
+
+
 def open_native(fmus: dict[str, Path], name: str, instance: str = "n") -> Slave:
     """An initialised instance with the paper's parameters (the robot at its ξ(0))."""
     slave = Slave(fmus[name], instance)
@@ -90,7 +103,7 @@ def open_native(fmus: dict[str, Path], name: str, instance: str = "n") -> Slave:
         if name == PLANT:
             slave.initialize(values=plant_parameters(paper()))
         else:
-            slave.initialize(values=controller_parameters(paper(), list(slave.variables)))
+            initialize(slave, controller_parameters(paper(), list(slave.variables)))
     except BaseException:
         slave.close()
         raise
@@ -248,8 +261,8 @@ def test_calls_out_of_order_are_refused_and_reset_recovers(native_fmus, name):
         assert s.do_step(2 * h, h) == DISCARD  # until reset, saying why
         assert any("fmi2EnterInitializationMode" in m for m in s.logged(DISCARD))
         assert s.reset() == OK
-        s.initialize(values=plant_parameters(paper()) if name == PLANT else
-                     controller_parameters(paper(), list(s.variables)))
+        initialize(s, plant_parameters(paper()) if name == PLANT else
+                   controller_parameters(paper(), list(s.variables)))
         assert all(same(a, b) for a, b in zip(drive(s, name, 0, 2), fresh, strict=True))
         assert status_of(s.fmu.terminate) == OK
         assert s.do_step(2 * h, h) == ERROR
@@ -439,7 +452,7 @@ def test_the_state_holds_the_fault_and_the_parameters(native_fmus):
         s.fmu.freeFMUstate(good)
         s.fmu.freeFMUstate(faulty)
     with Slave(native_fmus[CONTROLLER], "p") as s:  # a state with other parameters, into an instance
-        s.initialize(values={**controller_parameters(paper(), list(s.variables)), "r_c": 2.0})
+        initialize(s, {**controller_parameters(paper(), list(s.variables)), "r_c": 2.0})
         drive(s, CONTROLLER, 0, 2)
         state = s.fmu.getFMUstate()
         blob = s.fmu.serializeFMUstate(state)
@@ -463,8 +476,8 @@ def test_reset_equals_fresh_instance(native_fmus, name):
                          [math.nan]) == ERROR
         assert s.reset() == OK
         assert all(s.get(k) == float(s.variables[k].start) for k in changed)  # the start values again
-        s.initialize(values=plant_parameters(paper()) if name == PLANT else
-                     controller_parameters(paper(), list(s.variables)))
+        initialize(s, plant_parameters(paper()) if name == PLANT else
+                   controller_parameters(paper(), list(s.variables)))
         after_reset = drive(s, name, 0, 4)
     with open_native(native_fmus, name, "fresh") as f:
         fresh = drive(f, name, 0, 4)
@@ -584,7 +597,7 @@ def native_loop(native_fmus, paper_run) -> dict[str, np.ndarray]:
     rows, status = [], []
     with Slave(native_fmus[PLANT], "plant") as plant, Slave(native_fmus[CONTROLLER], "controller") as ctrl:
         plant.initialize(values=plant_parameters(scenario))
-        ctrl.initialize(values=controller_parameters(scenario, list(ctrl.variables)))
+        initialize(ctrl, controller_parameters(scenario, list(ctrl.variables)))
         tau = [math.nan, math.nan]
         for n in range(n_steps + 1):
             t = n * h
@@ -626,7 +639,9 @@ def test_closed_loop_of_both_native_fmus_has_the_python_engines_status_at_every_
     "N.m (status 7 there, a relaxed instant), the FMU's torque equals the core's through "
     "fmus/native/controller/binding.py to the bit, so the difference starts in the core's solution of (31) "
     "at the first instant (not in the adapter, nor in the robot, bitwise equal) and grows through the "
-    "loop: for the core to trace (issue 16, item 4)"))
+    "loop (issue 16, item 4). With the relaxation work on fmu_controller/mh_hinf.py and config.py (not "
+    "committed at 20:25 UTC) the same loop measured 3.8e-9 N.m and 8.9e-10 m: once it lands this test "
+    "passes, strict xfail turns it red, and this marker is to go"))
 def test_closed_loop_of_both_native_fmus_equals_the_python_engine_to_1e6(native_loop):
     got = native_loop["got"]
     d_state = np.max(np.abs(got[:, :5] - native_loop["state"]))
