@@ -1,35 +1,30 @@
-"""Helpers for the FMU tests: the FMUs built once per session, and a small fmpy slave wrapper.
+"""Helpers for the FMU tests: the FMUs built once per session, and the master's slave with the
+conveniences of a test.
 
 ``built_fmus`` builds MHHinfController, DFLController and WMRPlant into a temporary folder
-with ``build_fmu.build`` and returns ``{name: path}``. :class:`Slave` wraps fmpy's
-``FMU2Slave``: it collects every message the FMU logs as ``(status, message)``, gets and
-sets variables by name, returns the status of ``fmi2DoStep`` instead of raising, and is a
-context manager that always terminates and frees its instance (a pythonfmu instance left
-alive when the interpreter exits can crash it).
+with ``build_fmu.build`` and returns ``{name: path}``. :class:`Slave` is
+:class:`cosim.master.slave.Slave` (the one FMI 2.0 wrapper of the project: the callbacks, the
+log, fmpy's ``FMU2Slave``, batched gets and sets) instantiated at once, with what tests want
+on top: every message logged as ``(status, message)``, values got and set by name (Integer
+values as ints), ``fmi2DoStep``'s status instead of an exception, fmi2Reset, and a context
+manager that always terminates and frees its instance (a pythonfmu instance left alive when
+the interpreter exits can crash it). ``fmu`` is the fmpy ``FMU2Slave`` for the raw calls the
+tests make in the wrong order on purpose.
 """
 
 from __future__ import annotations
 
-import shutil
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
 import pytest
-from fmpy import calloc as _calloc
-from fmpy import extract, read_model_description
-from fmpy import free as _free
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (
-    FMU2Slave,
-    fmi2CallbackAllocateMemoryTYPE,
-    fmi2CallbackFreeMemoryTYPE,
-    fmi2CallbackFunctions,
-    fmi2CallbackLoggerTYPE,
-    fmi2OK,
-)
+from fmpy.fmi2 import FMU2Slave, fmi2OK
+from fmpy.model_description import ModelDescription
 
 import build_fmu
+from cosim.master import slave as master_slave
 
 #: fmi2Status values, for readable assertions.
 OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
@@ -45,33 +40,21 @@ def built_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     return {path.stem: path for path in paths}
 
 
-_EXTRACTED: dict[Path, Path] = {}
-
-
 def extracted(path: Path | str) -> Path:
-    """The folder ``path`` is extracted into: ``<path without .fmu>.unzipped`` beside it, once per process.
-
-    The folders are kept for the whole process, so that the instances of one FMU share one
-    extracted copy and one loaded library, as most masters do. (Keeping them also made the tests
-    independent of a bug fixed since: an FMU of a build could not be instantiated once the folder
-    of the first FMU of that build was removed; test_fmus_do_not_depend_on_each_others_resources.)
-    """
-    path = Path(path).resolve()
-    if path not in _EXTRACTED:
-        target = path.with_suffix(".unzipped")
-        shutil.rmtree(target, ignore_errors=True)
-        _EXTRACTED[path] = Path(extract(str(path), target))
-    return _EXTRACTED[path]
+    """The folder the master extracts ``path`` into (cosim.master.slave.extracted), once per build
+    and kept while this process lives, so that the instances of one FMU share one extracted copy
+    and one loaded library, as most masters do."""
+    return Path(master_slave.extracted(Path(path)))
 
 
-class Slave:
-    """One instance of a co-simulation FMU through fmpy, freed by :meth:`close` (or ``with``).
+class Slave(master_slave.Slave):
+    """One instance of a co-simulation FMU, instantiated here and freed by :meth:`close` (or ``with``).
 
     Args:
         path: the .fmu file.
         name: the instance name.
         unzip_dir: the folder the FMU is extracted into; by default :func:`extracted`,
-            one folder per .fmu file for the whole process (shared by its instances).
+            one folder per build for the whole process (shared by its instances).
         logging_on: the loggingOn argument of fmi2Instantiate.
     """
 
@@ -79,63 +62,51 @@ class Slave:
         self, path: Path | str, name: str = "instance", unzip_dir: Path | str | None = None,
         logging_on: bool = True,
     ) -> None:
-        self.md = read_model_description(str(path))
-        self.variables = {v.name: v for v in self.md.modelVariables}
-        self.unzip_dir = str(extracted(path) if unzip_dir is None else unzip_dir)
-        self.messages: list[tuple[int, str]] = []
-        self._callbacks = fmi2CallbackFunctions()
-        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
-        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(_calloc)
-        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(_free)
-        # No fmpy.logging.addLoggerProxy: its printf formatting keeps the Python logger in one
-        # global slot, so with two instances alive every message would reach the newest one.
-        # pythonfmu passes each message as the format string, so it arrives whole without it.
-        self.fmu: FMU2Slave | None = FMU2Slave(
-            guid=self.md.guid, unzipDirectory=self.unzip_dir,
-            modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name,
-        )
+        super().__init__(Path(path), name, None if unzip_dir is None else str(unzip_dir))
         try:
-            self.fmu.instantiate(callbacks=self._callbacks, loggingOn=logging_on)
+            self.instantiate(logging_on)
         except BaseException:
-            self.fmu.freeLibrary()
-            self.fmu = None
+            self._fmu.freeLibrary()
             raise
         self.time = 0.0
 
+    @property
+    def md(self) -> ModelDescription:
+        """The model description (``description``)."""
+        return self.description
+
+    @property
+    def fmu(self) -> FMU2Slave | None:
+        """fmpy's FMU2Slave of the instance, None once it is freed."""
+        return self._fmu if self._live else None
+
     # -- logging -------------------------------------------------------------------
-    def _log(self, _env: Any, _instance: bytes, status: int, _category: bytes, message: bytes) -> None:
-        self.messages.append((int(status), message.decode("utf-8", "replace") if message else ""))
+    @property
+    def messages(self) -> list[tuple[int, str]]:
+        """Every message logged so far, as (status, message)."""
+        return [(e.status, e.message) for e in self.log]
 
     def logged(self, status: int | None = None) -> list[str]:
         """The messages logged so far (only those of ``status`` if given)."""
-        return [m for s, m in self.messages if status is None or s == status]
+        return [e.message for e in self.log if status is None or e.status == status]
 
     # -- life cycle ------------------------------------------------------------------
     def initialize(self, start_time: float = 0.0, values: Mapping[str, float] | None = None) -> None:
         """setupExperiment, enterInitializationMode, set ``values``, exitInitializationMode."""
-        assert self.fmu is not None
-        self.fmu.setupExperiment(startTime=start_time)
-        self.fmu.enterInitializationMode()
+        self.setup_experiment(start_time)
+        self.enter_initialization_mode()
         if values:
             self.set(values)
-        self.fmu.exitInitializationMode()
+        self.exit_initialization_mode()
         self.time = start_time
 
     def reset(self) -> int:
         """fmi2Reset; returns its status."""
-        assert self.fmu is not None
-        return self._status(self.fmu.reset)
+        return self._status(self._fmu.reset)
 
     def close(self) -> None:
         """Terminate (errors ignored) and free the instance; safe to call twice."""
-        fmu, self.fmu = self.fmu, None
-        if fmu is not None:
-            try:
-                fmu.terminate()
-            except Exception:
-                pass
-            finally:
-                fmu.freeInstance()
+        self.free()
 
     def __enter__(self) -> Slave:
         return self
@@ -144,50 +115,29 @@ class Slave:
         self.close()
 
     # -- variables ---------------------------------------------------------------------
-    def _vr(self, name: str) -> tuple[int, str]:
-        var = self.variables[name]
-        return var.valueReference, var.type
-
-    def get(self, name: str) -> float | int:
+    def get(self, name: str) -> float | int:  # type: ignore[override]  # one name, as tests read
         """The value of one variable (Real or Integer) by name."""
-        assert self.fmu is not None
-        vr, kind = self._vr(name)
-        if kind == "Integer":
-            return self.fmu.getInteger([vr])[0]
-        return self.fmu.getReal([vr])[0]
+        return self.get_many([name])[0]
 
     def get_many(self, names: Iterable[str]) -> list[float | int]:
         """The values of several variables, in the order given (one call per type)."""
-        assert self.fmu is not None
         names = list(names)
-        reals = [n for n in names if self.variables[n].type == "Real"]
-        ints = [n for n in names if self.variables[n].type == "Integer"]
-        got: dict[str, float | int] = {}
-        if reals:
-            got.update(zip(reals, self.fmu.getReal([self.variables[n].valueReference for n in reals]),
-                           strict=True))
-        if ints:
-            got.update(zip(ints, self.fmu.getInteger([self.variables[n].valueReference for n in ints]),
-                           strict=True))
-        return [got[n] for n in names]
+        values = self.reader(names)()
+        integer = [self.variables[n].type == "Integer" for n in names]
+        return [int(v) if i else v for v, i in zip(values, integer, strict=True)]
 
     def outputs(self) -> dict[str, float | int]:
         """Every output by name."""
-        names = [v.name for v in self.md.modelVariables if v.causality == "output"]
+        names = self.names("output")
         return dict(zip(names, self.get_many(names), strict=True))
 
-    def set(self, values: Mapping[str, float] | None = None, **kwargs: float) -> None:
+    def set(self, values: Mapping[str, float] | None = None, **kwargs: float) -> None:  # type: ignore[override]
         """Set Real or Integer variables by name: ``set({"x": 1.0})`` or ``set(x=1.0)``."""
-        assert self.fmu is not None
         items = {**(values or {}), **kwargs}
-        reals = {n: float(v) for n, v in items.items() if self.variables[n].type == "Real"}
-        ints = {n: int(v) for n, v in items.items() if self.variables[n].type == "Integer"}
-        if len(reals) + len(ints) != len(items):
+        if any(self.variables[n].type not in ("Real", "Integer") for n in items):
             raise TypeError(f"only Real and Integer variables can be set: {sorted(items)}")
-        if reals:
-            self.fmu.setReal([self.variables[n].valueReference for n in reals], list(reals.values()))
-        if ints:
-            self.fmu.setInteger([self.variables[n].valueReference for n in ints], list(ints.values()))
+        if items:
+            super().set(list(items), list(items.values()))
 
     # -- stepping ----------------------------------------------------------------------
     @staticmethod
@@ -199,9 +149,8 @@ class Slave:
         return fmi2OK
 
     def do_step(self, t: float, h: float) -> int:
-        """fmi2DoStep(t, h); returns its status instead of raising (the time advances on OK)."""
-        assert self.fmu is not None
-        status = self._status(self.fmu.doStep, t, h)
+        """fmi2DoStep(t, h); returns its status (the time advances on OK)."""
+        status = super().do_step(t, h)
         if status == fmi2OK:
             self.time = t + h
         return status
@@ -209,4 +158,3 @@ class Slave:
     def step(self, h: float) -> int:
         """One doStep of ``h`` from this wrapper's current time."""
         return self.do_step(self.time, h)
-

@@ -490,3 +490,35 @@ def test_staging_folders_of_extractions_that_died_are_removed(built_fmus, tmp_pa
     (cache / "notes").mkdir()
     mine = extracted(_build(built_fmus["WMRPlant"], fmus, 0))
     assert sorted(p.name for p in cache.iterdir()) == sorted([Path(mine).name, recent.name, "notes"])
+
+
+def test_the_fmu_tests_drive_the_masters_slave(built_fmus) -> None:  # noqa: F811
+    """tests/fmu_support.Slave is cosim.master.slave.Slave with a test's conveniences (it was a
+    second fmpy wrapper): what the FMU tests check of messages, gets and sets is what the master
+    sees through the same object. A refused input's error is in the master's log, where
+    MasterError takes it from."""
+    from cosim.master.slave import LogEntry
+    from cosim.master.slave import Slave as MasterSlave
+    from tests.fmu_support import ERROR, Slave
+
+    assert issubclass(Slave, MasterSlave)
+    with Slave(built_fmus["WMRPlant"], "refused") as s:
+        s.initialize()
+        s.set(tau1=math.inf)
+        assert s.log and all(isinstance(e, LogEntry) for e in s.log)
+        assert [m for st, m in s.messages if st == ERROR] == [e.message for e in s.log if e.status == ERROR]
+        assert any("tau1" in e.message for e in s.log if e.status == ERROR)
+        assert s.get("x") == s.reader(["x"])()[0]
+    assert s.fmu is None  # freed
+
+
+def test_a_message_that_is_not_utf8_is_kept() -> None:
+    """The logger callback decodes what an FMU logs with replacement characters: a message in
+    another encoding is kept, not lost in an exception inside the callback."""
+    from cosim.master.slave import Slave
+
+    slave = Slave.__new__(Slave)  # the callback alone, without an FMU
+    slave.log = []
+    slave._on_log(None, b"i", 3, b"logStatusError", "tau1 = 1 N\u00b7m".encode("latin-1", "replace"))
+    assert [(e.status, e.category) for e in slave.log] == [(3, "logStatusError")]
+    assert slave.log[0].message.startswith("tau1 = 1 N") and "\ufffd" in slave.log[0].message

@@ -225,7 +225,9 @@ class Slave:
         self._writers: dict[tuple[str, ...], Callable[[Sequence[float]], None]] = {}
 
     def _on_log(self, env, instance, status, category, message) -> None:
-        self.log.append(LogEntry(int(status), (category or b"").decode(), (message or b"").decode()))
+        # what is not UTF-8 gets replacement characters: an exception here would lose the message
+        text = (message or b"").decode("utf-8", "replace")
+        self.log.append(LogEntry(int(status), (category or b"").decode("utf-8", "replace"), text))
 
     # -- names -------------------------------------------------------------------
     def names(self, causality: str) -> list[str]:
