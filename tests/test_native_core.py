@@ -324,6 +324,8 @@ def _compare(lib, scenario: str, prepared: bool = True) -> tuple[float, float, l
             after = max(after, d)
         else:
             before = max(before, d)
+            # the same interior-point runs: the conic data are bitwise Python's
+            assert a.iterations == b.iterations, f"{scenario} t = {t:g}: iterations {a.iterations} vs {b.iterations}"
             if np.isfinite(a.gamma):
                 assert b.gamma == pytest.approx(a.gamma, rel=1e-6)
             assert b.eps == pytest.approx(a.eps, rel=1e-6, abs=1e-12)

@@ -2,11 +2,12 @@
 # Build the native controller core with AddressSanitizer and UBSan and run it on a measured
 # trajectory (default: the paper's run, recorded by the Python engine), failing on any report.
 #
-#   fmus/native/sanitize_core.sh [trajectory.txt [reference]]
+#   fmus/native/sanitize_core.sh [trajectory.txt [reference [cycles]]]
 #
 # trajectory.txt: lines "t x y phi v omega"; without it, it is recorded first with
 # /work/venv/bin/python (or $PYTHON) from scenarios/paper_fig4.toml. reference: the String
-# parameter "reference" (default: the eight).
+# parameter "reference" (default: the eight). cycles: create/evaluate/free that many controllers
+# first (default 1000), so that a leak shows.
 set -eu
 here=$(cd "$(dirname "$0")" && pwd)
 repo=$(cd "$here/../.." && pwd)
@@ -25,5 +26,5 @@ if [ -z "$traj" ]; then
         scenarios/paper_fig4.toml "$traj")
 fi
 ASAN_OPTIONS=detect_leaks=1:abort_on_error=0:exitcode=99 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
-    "$out/drive_core" ${2:+"$2"} < "$traj" > "$out/out.txt"
+    "$out/drive_core" "${2:-}" "${3:-1000}" < "$traj" > "$out/out.txt"
 echo "sanitised run: $(wc -l < "$out/out.txt") points, no report"

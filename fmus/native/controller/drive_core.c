@@ -1,8 +1,9 @@
 /* A command-line driver of the controller core, for the sanitiser build
  * (fmus/native/sanitize_core.sh, tests/test_native_core.py).
  *
- * Usage: drive_core [reference] < trajectory.txt (reference: the String parameter, default the
- * eight). Reads lines "t x y phi v omega" (a measured trajectory, SI units) from stdin, evaluates the
+ * Usage: drive_core [reference [cycles]] < trajectory.txt (reference: the String parameter, ""
+ * or absent: the eight; cycles: first create that many controllers, each
+ * evaluating its reference (the first one the controller too) and freed). Reads lines "t x y phi v omega" (a measured trajectory, SI units) from stdin, evaluates the
  * controller with the default configuration at each, and prints one line per point:
  * "t status tau1 tau2 gamma eps solves iterations" (%.17g). After the last point it saves the
  * state, resets, restores the state and evaluates the last point again, which must give the
@@ -19,7 +20,21 @@ int main(int argc, char **argv) {
     mh_controller *c = NULL;
     char msg[256];
     mh_config_default(&cfg);
-    if (argc > 1) cfg.reference = argv[1]; /* the reference string parameter */
+    if (argc > 1 && argv[1][0]) cfg.reference = argv[1]; /* the reference string parameter */
+    long cycles = argc > 2 ? strtol(argv[2], NULL, 10) : 0;
+    for (long i = 0; i < cycles; i++) { /* create/free cycles: leaks show in the sanitiser's report */
+        const double xi0[5] = {0.0, -1.0, 0.3, 0.6, 0.4};
+        double xd[5], ud[2];
+        mh_output o;
+        if (mh_create(&cfg, &c, msg, sizeof msg) != MH_OK || mh_reference_at(c, 5.0, xd, ud) != MH_OK ||
+            (i == 0 && mh_evaluate(c, 0.0, xi0, &o, msg, sizeof msg) != MH_OK)) {
+            fprintf(stderr, "cycle %ld: %s\n", i, msg);
+            mh_free(c);
+            return 1;
+        }
+        mh_free(c);
+        c = NULL;
+    }
     if (mh_create(&cfg, &c, msg, sizeof msg) != MH_OK) {
         fprintf(stderr, "mh_create: %s\n", msg);
         return 1;
