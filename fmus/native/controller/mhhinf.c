@@ -757,7 +757,7 @@ void mh_get_state(const mh_controller *c, double *s) {
 }
 
 int mh_set_state(mh_controller *c, const double *s, char *msg, size_t len) {
-    if (!(isfinite(s[0]) && s[0] >= 0 && s[0] == floor(s[0]) && s[0] < 1e15)) {
+    if (!(isfinite(s[0]) && s[0] >= 0 && s[0] == floor(s[0]) && s[0] < 2147483647.0)) { /* long: 32 bits on win64 */
         mh_msg(msg, len, "state: k must be a non-negative integer");
         return MH_BAD_INPUT;
     }

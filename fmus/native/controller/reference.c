@@ -968,8 +968,13 @@ static void mh_base_flat(const mh_reference *r, double t, double x[4], double y[
         y[3] = sign * (-v * w * w * s);
     } else { /* PiecewisePolynomial.evaluate */
         double tt = r->closed ? mh_mod(t, r->end) : t;
-        int i = 0;
-        while (i + 1 < r->m && r->starts[i + 1] <= tt) i++;
+        int lo = 0, hi = r->m - 1; /* the last start ≤ tt (np.searchsorted(…, "right") − 1, clipped) */
+        while (lo < hi) {
+            int mid = (lo + hi + 1) / 2;
+            if (r->starts[mid] <= tt) lo = mid;
+            else hi = mid - 1;
+        }
+        int i = lo;
         double u = tt - r->starts[i];
         for (int d = 0; d < 4; d++) {
             int n = r->k1 - d;
@@ -987,8 +992,13 @@ static void mh_base_flat(const mh_reference *r, double t, double x[4], double y[
 
 /* scipy's PPoly at xv (extrapolating), ascending coefficients: Σ c_k s^k in scipy's order */
 static double mh_ppoly(const mh_reference *r, int d, double xv) {
-    int i = 0, n = r->np_;
-    while (i + 1 < n - 1 && r->px[i + 1] <= xv) i++;
+    int lo = 0, hi = r->np_ - 2; /* the last breakpoint ≤ xv among the first n − 1 */
+    while (lo < hi) {
+        int mid = (lo + hi + 1) / 2;
+        if (r->px[mid] <= xv) lo = mid;
+        else hi = mid - 1;
+    }
+    int i = lo;
     double s = xv - r->px[i], res = 0.0, z = 1.0;
     const double *c = r->pc[d] + (size_t)i * (size_t)r->pdeg[d];
     for (int k = 0; k < r->pdeg[d]; k++) {
@@ -1061,8 +1071,8 @@ static double mh_unwrap_step(double dd) {
 }
 
 /* the unwrapped heading at grid index i (the grid of FlatReference._extend_heading_grid);
- * 1 if out of memory */
-static int mh_grid_heading(mh_reference *r, size_t i, double *up) {
+ * and at i + 1 (up_next); 1 if out of memory */
+static int mh_grid_heading(mh_reference *r, size_t i, double *up, double *up_next) {
     size_t j = i / MH_CKPT;
     while (r->n_ck <= j) { /* extend the checkpoints */
         if (r->n_ck == r->cap_ck) {
@@ -1092,8 +1102,12 @@ static int mh_grid_heading(mh_reference *r, size_t i, double *up) {
         r->n_ck++;
     }
     double prev = r->ck_raw[j], cum = r->ck_cum[j];
-    for (size_t q = j * MH_CKPT + 1; q <= i; q++) {
+    for (size_t q = j * MH_CKPT + 1; q <= i + 1; q++) {
         double raw = mh_raw_heading(r, (double)q * MH_HEADING_STEP);
+        if (q == i + 1) { /* the next grid point too */
+            *up_next = raw + (cum + mh_unwrap_step(raw - prev));
+            break;
+        }
         cum += mh_unwrap_step(raw - prev);
         prev = raw;
     }
@@ -1108,8 +1122,8 @@ static double mh_turns(mh_reference *r, double t, double dx, double raw) {
     size_t i = (size_t)floor(t / MH_HEADING_STEP);
     while (i > 0 && (double)i * MH_HEADING_STEP > t) i--;
     while ((double)(i + 1) * MH_HEADING_STEP <= t) i++;
-    double f0, f1;
-    if (mh_grid_heading(r, i, &f0) || mh_grid_heading(r, i + 1, &f1)) return -1e300;
+    double f0 = 0.0, f1 = 0.0;
+    if (mh_grid_heading(r, i, &f0, &f1)) return -1e300;
     double x0 = (double)i * MH_HEADING_STEP, x1 = (double)(i + 1) * MH_HEADING_STEP;
     double guide = t == x0 ? f0 : (f1 - f0) / (x1 - x0) * (t - x0) + f0; /* np.interp */
     return nearbyint((guide - raw) / (2.0 * MH_PI));
