@@ -256,6 +256,7 @@ def test_other_references_equal_python(lib, scenario: str) -> None:
 NATIVE_BUILT_BOUND = 1e-11
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("closed", [False, True])
 @pytest.mark.parametrize(
     "scenario", ["reference_polyline", "reference_waypoints", "reference_waypoints_scaled"]
@@ -325,7 +326,9 @@ def _compare(lib, scenario: str, prepared: bool = True) -> tuple[float, float, l
         else:
             before = max(before, d)
             # the same interior-point runs: the conic data are bitwise Python's
-            assert a.iterations == b.iterations, f"{scenario} t = {t:g}: iterations {a.iterations} vs {b.iterations}"
+            assert a.iterations == b.iterations, (
+                f"{scenario} t = {t:g}: iterations {a.iterations} vs {b.iterations}"
+            )
             if np.isfinite(a.gamma):
                 assert b.gamma == pytest.approx(a.gamma, rel=1e-6)
             assert b.eps == pytest.approx(a.eps, rel=1e-6, abs=1e-12)
@@ -341,6 +344,7 @@ def paper_rows(lib) -> list[tuple]:
     return python_run(SCENARIOS / "paper_fig4.toml", _core(lib))
 
 
+@pytest.mark.slow
 def test_paper_run_equal_python(lib) -> None:
     before, after, rows = _compare(lib, "paper_fig4")
     verdicts = rows.pop()
@@ -401,6 +405,7 @@ def test_runs_with_clarabel_handover_same_decisions(lib, scenario: str) -> None:
     assert before <= bound_before and after <= bound_after, (before, after)
 
 
+@pytest.mark.slow
 # -- state, sanitiser, bad parameters ----------------------------------------------------------------------
 def test_state_round_trip_continues_bitwise(lib, paper_rows) -> None:
     rows = paper_rows
@@ -466,6 +471,47 @@ def test_sanitiser_build_time_scaled_waypoints(tmp_path: Path, sanitiser) -> Non
         proc = _sanitised(tmp_path, rows, reference)
         assert proc.returncode == 0, proc.stdout + proc.stderr
         assert f"{len(rows)} points, no report" in proc.stdout
+
+
+@pytest.mark.slow
+def test_sanitiser_reference_reader_never_crashes(tmp_path: Path, sanitiser) -> None:
+    """Every prefix of valid definitions, and malformed ones, read and built under ASan + UBSan:
+    each is built or refused, none crashes."""
+    sc = load_scenario(SCENARIOS / "reference_waypoints_scaled.toml")
+    definition = sc.reference.definition or sc.reference.plain()
+    valid = [
+        json.dumps(definition),
+        binding.native_reference(definition, sc.controller.model)[:3000],
+        '{"kind":"polyline","points":[[0,0],[4,0],[4,2],[0,2]],"speed":0.3,"turn_distance":0.5,"closed":true}',
+        '{"kind":"circle","radius":1.5,"speed":0.2,"clockwise":true,"time_scale":{"factor":2}}',
+    ]
+    strings = (
+        [v[:n] for v in valid for n in range(0, len(v), max(1, len(v) // 150))]
+        + valid
+        + [
+            "[" * 10000,
+            '{"kind":' * 5000,
+            '{"kind":"eight","a1":1e999,"a2":1,"a3":1}',
+            '{"kind":"eight","a1":"2"}',
+            '{"kind":"waypoints","points":[[0,0],[0,0]],"speed":1}',
+            '{"kind":"waypoints","points":[[0,0],[1]],"speed":1}',
+            '{"kind":"piecewise","starts":[0],"end":1,"coefficients":[[[0,0]]]}',
+            '{"kind":"eight"}',
+            '{"a1":1}',
+            '{"kind":"waypoints","points":[[0,0],[1,1]],"speed":1,"time_scale":{"knots":[0,1,2],"rates":[1,1,1]}}',
+            '{"kind":"eight","a1":2,"a2":0.5,"a3":7,"time_scale":{"factor":1,"knots":[0,1,2,3,4,5],"rates":[1,0.5,0.5,0.5,0.5,2]}}',
+        ]
+    )
+    path = tmp_path / "strings.txt"
+    path.write_text("".join(x.replace("\n", " ") + "\n" for x in strings))
+    proc = subprocess.run(
+        ["sh", str(REPO / "fmus/native/sanitize_core.sh"), "--references", str(path)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr[-3000:]
+    assert f"{len(strings)} strings" in proc.stdout and "no report" in proc.stdout
 
 
 @pytest.mark.parametrize(

@@ -1,6 +1,8 @@
 /* A command-line driver of the controller core, for the sanitiser build
  * (fmus/native/sanitize_core.sh, tests/test_native_core.py).
  *
+ * Usage: drive_core --references < lines: each line a reference string; prints "ok" or
+ * "refused: <why>" per line (for fuzzing the reference reader), exit 0.
  * Usage: drive_core [reference [cycles]] < trajectory.txt (reference: the String parameter, ""
  * or absent: the eight; cycles: first create that many controllers, each
  * evaluating its reference (the first one the controller too) and freed). Reads lines "t x y phi v omega" (a measured trajectory, SI units) from stdin, evaluates the
@@ -20,6 +22,23 @@ int main(int argc, char **argv) {
     mh_controller *c = NULL;
     char msg[256];
     mh_config_default(&cfg);
+    if (argc > 1 && !strcmp(argv[1], "--references")) {
+        static char line[1 << 20];
+        while (fgets(line, sizeof line, stdin)) {
+            line[strcspn(line, "\n")] = '\0';
+            cfg.reference = line;
+            if (mh_create(&cfg, &c, msg, sizeof msg) == MH_OK) {
+                double xd[5], ud[2];
+                int rc = mh_reference_at(c, 3.7, xd, ud);
+                printf(rc == MH_OK ? "ok\n" : "ok (reference refused at t = 3.7)\n");
+                mh_free(c);
+                c = NULL;
+            } else {
+                printf("refused: %s\n", msg);
+            }
+        }
+        return 0;
+    }
     if (argc > 1 && argv[1][0]) cfg.reference = argv[1]; /* the reference string parameter */
     long cycles = argc > 2 ? strtol(argv[2], NULL, 10) : 0;
     for (long i = 0; i < cycles; i++) { /* create/free cycles: leaks show in the sanitiser's report */
