@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from cosim.cli import main
 from cosim.results.writer import read_results
@@ -116,6 +117,7 @@ def test_missing_file_exits_2(tmp_path: Path, capsys) -> None:
     assert "nope.toml" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_compare_writes_a_table_and_an_overlay(tmp_path: Path) -> None:
     paths = []
     for name, kind in (("mh", "mh_hinf"), ("dfl", "dfl")):

@@ -23,6 +23,8 @@ from cosim.cli import main
 from cosim.export.crosscheck import MODELS
 from tests.fmu_support import OK, Slave
 
+pytestmark = pytest.mark.slow  # the export writes and replays both FMUs' cross-check runs
+
 #: fmpy's cross-check marks a result "passed" when fewer than this share of samples of every
 #: output leaves its band (fmpy.cross_check.cross_check: rel_out < 0.1).
 PASSED = 0.1

@@ -50,6 +50,8 @@ from tests.test_fmus import (
     same,
 )
 
+pytestmark = pytest.mark.slow  # every test here needs the native FMUs, built by a C compiler
+
 ROOT = Path(__file__).resolve().parent.parent
 HERE = Path(__file__).resolve().parent
 STUB_CORE = HERE / "native" / "stub_core"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from cosim.results.metrics import tracking_errors
 from fmu_controller.base import Status
@@ -110,6 +111,7 @@ def test_lyapunov_ratio_exceeds_one_only_where_the_problem_was_relaxed(paper_run
     assert np.all(ratio[~relaxed] <= 1 + 1e-6)
 
 
+@pytest.mark.slow
 def test_comparison_controller_runs_to_the_end_and_converges(dfl_run: Run) -> None:
     cols = dfl_run.columns
     assert cols["time"][-1] == 50.0 and len(cols["time"]) == 5001

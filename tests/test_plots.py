@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from cosim.results.plots import write_figures, write_overlay
 from cosim.results.writer import COLUMNS
@@ -35,6 +36,7 @@ def _is_png(path: Path) -> bool:
     return len(data) > 1000 and data.startswith(PNG_SIGNATURE)
 
 
+@pytest.mark.slow
 def test_write_figures_with_and_without_gamma(tmp_path: Path) -> None:
     full, nogamma = tmp_path / "full", tmp_path / "nogamma"
     full.mkdir()
