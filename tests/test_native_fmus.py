@@ -50,8 +50,6 @@ from tests.test_fmus import (
     same,
 )
 
-pytestmark = pytest.mark.slow  # every test here needs the native FMUs, built by a C compiler
-
 ROOT = Path(__file__).resolve().parent.parent
 HERE = Path(__file__).resolve().parent
 STUB_CORE = HERE / "native" / "stub_core"
@@ -64,7 +62,8 @@ TWIN = {PLANT: "WMRPlant", CONTROLLER: "MHHinfController"}
 CORE = native.CORE if (native.CORE / "mhhinf.c").exists() and not os.environ.get("WMR_NATIVE_STUB") \
     else STUB_CORE
 
-pytestmark = pytest.mark.skipif(COMPILER is None, reason="no C compiler (cc) here")
+# slow: every test here needs the native FMUs, built by a C compiler (about 10 s)
+pytestmark = [pytest.mark.skipif(COMPILER is None, reason="no C compiler (cc) here"), pytest.mark.slow]
 
 
 @pytest.fixture(scope="session")

@@ -123,6 +123,7 @@ def test_comparison_controller_runs_to_the_end_and_converges(dfl_run: Run) -> No
     assert guard[dfl_run.window(9.0, 13.0)].any()  # the slow tip of the first lobe
 
 
+@pytest.mark.slow  # with the comparison above: the three DFL runs (dfl_run) are only for these
 def test_gain_set_c_exceeds_the_limit_where_mh_hinf_does_not(paper_run: Run, dfl_run: Run) -> None:
     """The measured comparison (not the paper's claim, which names A and B): see the README."""
     peak = np.abs(torques(dfl_run)).max()
