@@ -138,6 +138,7 @@ def test_compare_writes_a_table_and_an_overlay(tmp_path: Path) -> None:
     assert (out / "compare_errors_torques.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.slow
 def test_sigterm_leaves_a_folder_that_says_it_is_incomplete(tmp_path: Path) -> None:
     """A run stopped by SIGTERM: exit 130, the rows so far valid, metrics.json complete = false."""
     import signal

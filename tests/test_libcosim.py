@@ -94,6 +94,7 @@ def jacobi_replay(scenario: Scenario, fmu_dir: Path) -> np.ndarray:
     return np.array(rows)
 
 
+@pytest.mark.slow
 def test_the_ssp_runs_without_a_step_of_its_own_in_libcosims_order(fmu_dir: Path, tmp_path: Path) -> None:
     scenario = paper(SHORT, disturbed=False)
     archive = export_ssp(scenario, fmu_dir, tmp_path / "p.ssp")
@@ -109,6 +110,7 @@ def test_the_ssp_runs_without_a_step_of_its_own_in_libcosims_order(fmu_dir: Path
     assert largest_gap(lc, fm)["x"] > 1e-6
 
 
+@pytest.mark.slow
 def test_the_osp_structure_runs_as_the_ssp(fmu_dir: Path, tmp_path: Path) -> None:
     scenario = paper(SHORT)
     structure = export_osp(scenario, fmu_dir, tmp_path / "osp")

@@ -445,6 +445,7 @@ def _end(process: subprocess.Popen) -> None:
     assert process.wait(timeout=60) == 0
 
 
+@pytest.mark.slow
 def test_extracted_builds_no_process_uses_are_removed(built_fmus, tmp_path: Path) -> None:  # noqa: F811
     """build/fmus/.extracted holds the builds in use, not one folder per build ever made: each
     new build extracted removes the folders of the others that no live process holds (they were
