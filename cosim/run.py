@@ -37,11 +37,12 @@ def scenario_metrics(
 ) -> dict:
     """metrics.json of a run: the recorded figures plus the engine's counts and timings."""
     config = scenario.controller.config
-    mh = isinstance(config, MHHinfConfig)
-    Ts = config.Ts if mh else None
     windows = [(w.name, w.start, w.stop) for w in scenario.windows]
-    theorem1 = {"c_weights": config.c_weights, "r_c": config.r_c} if mh else {}  # DFL: the paper's C
-    metrics = compute_metrics(columns, windows, scenario.plant.robot.tau_max, Ts, **theorem1)
+    if isinstance(config, MHHinfConfig):
+        metrics = compute_metrics(columns, windows, scenario.plant.robot.tau_max, config.Ts,
+                                  c_weights=config.c_weights, r_c=config.r_c)
+    else:  # DFL: the paper's C and r_c
+        metrics = compute_metrics(columns, windows, scenario.plant.robot.tau_max, None)
     stop = scenario.stop_time
     metrics.update(
         scenario=scenario.name,
