@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import stat
 import subprocess
 import sys
 import textwrap
@@ -523,3 +524,19 @@ def test_a_message_that_is_not_utf8_is_kept() -> None:
     slave._on_log(None, b"i", 3, b"logStatusError", "tau1 = 1 N\u00b7m".encode("latin-1", "replace"))
     assert [(e.status, e.category) for e in slave.log] == [(3, "logStatusError")]
     assert slave.log[0].message.startswith("tau1 = 1 N") and "\ufffd" in slave.log[0].message
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077])
+def test_an_extracted_build_follows_the_umask(built_fmus, tmp_path: Path, umask: int) -> None:  # noqa: F811
+    """The folder a build is extracted into gets 0o777 less the umask (it was tempfile.mkdtemp's
+    0o700), so that the other users of a shared FMU folder can load it; its lock file too."""
+    from cosim.master.slave import IN_USE, extracted
+
+    fmu = _build(built_fmus["WMRPlant"], tmp_path / "fmus", umask)
+    previous = os.umask(umask)
+    try:
+        folder = Path(extracted(fmu))
+    finally:
+        os.umask(previous)
+    assert stat.S_IMODE(folder.stat().st_mode) == 0o777 & ~umask
+    assert stat.S_IMODE((folder / IN_USE).stat().st_mode) == 0o666 & ~umask

@@ -18,6 +18,7 @@ import ctypes
 import hashlib
 import os
 import re
+import secrets
 import shutil
 import tempfile
 import time
@@ -56,7 +57,21 @@ IN_USE = ".in-use"
 _held: dict[str, int] = {}
 
 _BUILD = re.compile(r"[^.].*-[0-9a-f]{12}")  # <FMU name>-<content hash>
-_STAGING = re.compile(r"\..+-[a-z0-9_]{8}")  # .<FMU name>-<tempfile.mkdtemp's random part>
+_STAGING = re.compile(r"\..+-[a-z0-9_]{8}")  # .<FMU name>-<random part> (as tempfile.mkdtemp's too)
+
+
+def _new_folder(parent: Path, prefix: str) -> Path:
+    """A new empty folder ``<parent>/<prefix><8 random hex digits>`` with the mode any folder the
+    user makes gets (0o777 less the umask; tempfile.mkdtemp's are 0o700), so that the other
+    users of a shared FMU folder can load the build extracted there."""
+    for _ in range(100):
+        folder = parent / f"{prefix}{secrets.token_hex(4)}"
+        try:
+            folder.mkdir()
+        except FileExistsError:
+            continue
+        return folder
+    raise FileExistsError(f"no free name {prefix}… in {parent}")
 
 
 def extracted(path: Path) -> str:
@@ -82,7 +97,7 @@ def extracted(path: Path) -> str:
     target = cache / f"{path.stem}-{digest}"
     for _ in range(10):  # a folder removed by another process between the test and the lock: again
         if not target.is_dir():
-            partial = Path(tempfile.mkdtemp(prefix=f".{path.stem}-", dir=target.parent))
+            partial = _new_folder(target.parent, f".{path.stem}-")
             if not _hold(partial):  # no other process removes it while it is being extracted
                 continue  # (one did, at once)
             try:
@@ -119,7 +134,7 @@ def _hold(folder: Path) -> bool:
     if fcntl is None:  # no locks (not a POSIX system): kept as before, by age
         return folder.is_dir()
     try:
-        fd = os.open(folder / IN_USE, os.O_RDWR | os.O_CREAT, 0o666)
+        fd = os.open(folder / IN_USE, os.O_RDONLY | os.O_CREAT, 0o666)  # others may lock it too
     except FileNotFoundError:  # the folder is gone
         return False
     except OSError:  # a folder this process may read but not write
@@ -163,7 +178,7 @@ def _prune(cache: Path, keep: Path) -> None:
             try:
                 if fcntl is None:
                     raise FileNotFoundError
-                fd = os.open(folder / IN_USE, os.O_RDWR)
+                fd = os.open(folder / IN_USE, os.O_RDONLY)
             except FileNotFoundError:
                 if now - folder.stat().st_mtime > STALE_AFTER:
                     shutil.rmtree(folder, ignore_errors=True)
