@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import signal
 import sys
 import time
 from pathlib import Path
 
-from cosim.scenario.format import ScenarioError, load_scenario
+from cosim.scenario.format import Scenario, ScenarioError, load_scenario
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 DEFAULT_FMU_DIR = Path("build") / "fmus"
@@ -46,9 +47,36 @@ def _out_dirs(names: list[str], out: Path | None) -> list[Path]:
     return [root / name for name in names]
 
 
+def fmu_kinds(text: str) -> tuple[str, ...]:
+    """``--fmus``: one kind of FMU or several, comma-separated (pythonfmu, native)."""
+    from cosim.scenario.format import FMU_KINDS
+
+    kinds = tuple(k.strip() for k in text.split(","))
+    if not kinds or any(k not in FMU_KINDS for k in kinds) or len(set(kinds)) != len(kinds):
+        expected = f"{' or '.join(FMU_KINDS)}, or both comma-separated"
+        raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}")
+    return kinds
+
+
+def with_fmu_kinds(scenarios: list, kinds: tuple[str, ...] | None) -> list:
+    """The scenarios run on each kind of FMU in ``kinds`` (None: each on its own ``[scenario] fmus``).
+    With several kinds a native run is named ``<name>_native``."""
+    if kinds is None:
+        return scenarios
+    runs = []
+    for s in scenarios:
+        for kind in kinds:
+            name = f"{s.name}_native" if kind == "native" and len(kinds) > 1 else s.name
+            runs.append(dataclasses.replace(s, fmu_kind=kind, name=name))
+    return runs
+
+
 def _load_and_build(args: argparse.Namespace) -> tuple[list, Path | None]:
     """Validate every scenario (nothing runs before all are valid); build FMUs for the fmu engine."""
     scenarios = [load_scenario(path) for path in args.scenarios]
+    if args.fmus is not None and args.engine != "fmu":
+        raise RunError("--fmus chooses the FMUs of the fmu engine; the python engine runs none")
+    scenarios = with_fmu_kinds(scenarios, args.fmus)
     names = [s.name for s in scenarios]
     if len(set(names)) != len(names):
         repeated = ", ".join(names)
@@ -117,11 +145,21 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _export_scenario(args: argparse.Namespace) -> Scenario:
+    """The scenario of an export command, on the FMUs its ``--fmus`` names (one kind)."""
+    scenario = load_scenario(args.scenario)
+    if args.fmus is None:
+        return scenario
+    if len(args.fmus) != 1:
+        raise RunError(f"--fmus: an export holds one kind of FMU, got {','.join(args.fmus)}")
+    return dataclasses.replace(scenario, fmu_kind=args.fmus[0])
+
+
 def cmd_export_ssp(args: argparse.Namespace) -> int:
     from cosim.export.ssp import export_fmus, export_ssp
     from cosim.fmu_build import build_for_command
 
-    scenario = load_scenario(args.scenario)
+    scenario = _export_scenario(args)
     build_for_command(export_fmus(scenario), args.fmu_dir, True, RunError)
     try:
         path = export_ssp(scenario, args.fmu_dir, args.output)
@@ -136,7 +174,7 @@ def cmd_export_osp(args: argparse.Namespace) -> int:
     from cosim.export.ssp import export_fmus
     from cosim.fmu_build import build_for_command
 
-    scenario = load_scenario(args.scenario)
+    scenario = _export_scenario(args)
     build_for_command(export_fmus(scenario), args.fmu_dir, True, RunError)
     try:
         path = export_osp(scenario, args.fmu_dir, args.output, args.controller_step)
@@ -201,6 +239,11 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="results folder (one scenario) or parent of one folder per scenario (default results/)",
     )
+    run.add_argument(
+        "--fmus", type=fmu_kinds, default=None, metavar="KIND",
+        help="pythonfmu or native (the C FMUs, no Python inside), or pythonfmu,native for both "
+        "(native runs named <name>_native); default: each scenario's [scenario] fmus",
+    )
     run.add_argument("--no-figures", action="store_true", help="write results.csv and metrics.json only")
     run.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
     run.set_defaults(func=cmd_run)
@@ -213,12 +256,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     compare.add_argument("--engine", choices=["fmu", "python"], default="fmu", help="as for run")
     compare.add_argument("--fmu-dir", type=Path, default=DEFAULT_FMU_DIR, help="as for run")
+    compare.add_argument(
+        "--fmus", type=fmu_kinds, default=None, metavar="KIND",
+        help="pythonfmu or native (the C FMUs, no Python inside), or pythonfmu,native for both "
+        "(native runs named <name>_native); default: each scenario's [scenario] fmus",
+    )
     compare.add_argument("--quiet", action="store_true", help="no progress bar and no summaries")
     compare.set_defaults(func=cmd_compare, no_figures=False)
     ssp = sub.add_parser("export-ssp", help="write the scenario's co-simulation as an SSP 1.0 archive")
     ssp.add_argument("scenario", type=Path, metavar="SCENARIO", help="scenario TOML file")
     ssp.add_argument("-o", "--output", type=Path, required=True, help="the .ssp file to write")
     ssp.add_argument("--fmu-dir", type=Path, default=DEFAULT_FMU_DIR, help="as for run")
+    ssp.add_argument(
+        "--fmus", type=fmu_kinds, default=None, metavar="KIND",
+        help="pythonfmu or native (default: the scenario's [scenario] fmus)",
+    )
     ssp.set_defaults(func=cmd_export_ssp, quiet=True)
     osp = sub.add_parser(
         "export-osp",
@@ -232,6 +284,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--controller-step", type=float, default=None, metavar="S",
         help="the controller's step [s], a multiple of the scenario's step (default: the scenario's "
         "step, for a master that reads outputs before it sets inputs, as libcosim does)",
+    )
+    osp.add_argument(
+        "--fmus", type=fmu_kinds, default=None, metavar="KIND",
+        help="pythonfmu or native (default: the scenario's [scenario] fmus)",
     )
     osp.set_defaults(func=cmd_export_osp, quiet=True)
     ref = sub.add_parser(

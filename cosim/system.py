@@ -29,18 +29,40 @@ from fmu_controller.config import DFLConfig, MHHinfConfig
 from plant_models.robot import STATE_NAMES
 from references.library import to_json
 
-#: The model name (and file stem) of the FMU for the plant and for each controller kind.
+#: The model name (and file stem) of the pythonfmu FMU for the plant and for each controller kind.
 FMU_NAMES = {"plant": "WMRPlant", "mh_hinf": "MHHinfController", "dfl": "DFLController"}
+#: The native (C) twin of a pythonfmu FMU, where there is one (fmus/native).
+NATIVE_TWINS = {"WMRPlant": "WMRPlantNative", "MHHinfController": "MHHinfControllerNative"}
+
+
+def fmu_name(scenario: Scenario, role: str) -> str:
+    """The model name of the FMU that plays ``role`` ("plant" or the controller's kind) in the
+    scenario: the pythonfmu FMU, or its native twin where ``[scenario] fmus = "native"`` and
+    there is one."""
+    name = FMU_NAMES[role]
+    return NATIVE_TWINS.get(name, name) if scenario.fmu_kind == "native" else name
 
 
 def fmus_needed(scenarios: Sequence[Scenario]) -> list[str]:
-    """Model names of the FMUs the scenarios run on."""
-    return ["WMRPlant", *sorted({FMU_NAMES[s.controller.kind] for s in scenarios})]
+    """Model names of the FMUs the scenarios run on (the robot's even where a scenario brings
+    its own: the robot FMU is the one every build starts from)."""
+    names = {"WMRPlant"}
+    for s in scenarios:
+        names.add(fmu_name(s, s.controller.kind))
+        if s.plant.fmu is None:
+            names.add(fmu_name(s, "plant"))
+    return sorted(names, key=lambda n: (n != "WMRPlant", n))
 
 
 def plant_fmu(scenario: Scenario, fmu_dir: Path) -> Path:
-    """The robot's FMU file: the scenario's ``[plant] fmu``, else WMRPlant.fmu in ``fmu_dir``."""
-    return scenario.plant.fmu or fmu_dir / f"{FMU_NAMES['plant']}.fmu"
+    """The robot's FMU file: the scenario's ``[plant] fmu``, else WMRPlant.fmu (or its native
+    twin) in ``fmu_dir``."""
+    return scenario.plant.fmu or fmu_dir / f"{fmu_name(scenario, 'plant')}.fmu"
+
+
+def controller_fmu(scenario: Scenario, fmu_dir: Path) -> Path:
+    """The controller's FMU file in ``fmu_dir``."""
+    return fmu_dir / f"{fmu_name(scenario, scenario.controller.kind)}.fmu"
 
 
 def plant_parameters(
@@ -128,7 +150,7 @@ def build_execution(
     """
     reference = make_reference(scenario.reference, scenario.controller.model)
     plant = make_slave(plant_fmu(scenario, fmu_dir), "plant")
-    controller = make_slave(fmu_dir / f"{FMU_NAMES[scenario.controller.kind]}.fmu", "controller")
+    controller = make_slave(controller_fmu(scenario, fmu_dir), "controller")
     robot = plant_parameters(scenario, initial_state(scenario, reference), plant.names("parameter"))
     members = {
         "plant": Member(plant, 1, robot),

@@ -59,8 +59,8 @@ from cosim.export.signal_source import SignalSource
 from cosim.scenario.format import Scenario
 from cosim.scenario.wiring import Link, builtin_variables, fmu_variables_of
 from cosim.system import (
-    FMU_NAMES,
     controller_parameters,
+    fmu_name,
     fmus_needed,
     plant_fmu,
     plant_parameters,
@@ -143,7 +143,7 @@ def export_fmus(scenario: Scenario) -> list[str]:
 
 def fmu_sources(scenario: Scenario, fmu_dir: Path) -> dict[str, Path]:
     """{component: built FMU file} of the scenario's plant, controller and signal sources."""
-    kinds = {"plant": FMU_NAMES["plant"], "controller": FMU_NAMES[scenario.controller.kind]}
+    kinds = {"plant": fmu_name(scenario, "plant"), "controller": fmu_name(scenario, scenario.controller.kind)}
     kinds.update({source_component(*key): SOURCE_FMU for key in manipulated_inputs(scenario)})
     sources = {name: fmu_dir / f"{model}.fmu" for name, model in kinds.items()}
     sources["plant"] = plant_fmu(scenario, fmu_dir)  # the user's robot, if the scenario has one

@@ -146,6 +146,10 @@ class Scenario:
         controller: the controller.
         disturbances: the signals on the disturbance inputs, summed per input.
         windows: the metric windows.
+        fmu_kind: which FMUs the fmu engine runs, ``[scenario] fmus``: "pythonfmu" (the
+            pythonfmu FMUs, the default) or "native" (the C FMUs WMRPlantNative and
+            MHHinfControllerNative where the scenario uses them; a DFL controller and a user's
+            robot FMU stay as they are).
     """
 
     path: Path
@@ -162,6 +166,7 @@ class Scenario:
     links: tuple[Link, ...] = ()
     events: tuple[EventSpec, ...] = ()
     expectations: tuple[Expectation, ...] = ()
+    fmu_kind: str = "pythonfmu"
 
     def disturbance(self, t: float) -> np.ndarray:
         """(2,) signals on the plant's [w1 N, w2 N·m] at time ``t`` [s] (events not included)."""
@@ -348,6 +353,10 @@ def _read_windows(tab: Table, stop_time: float) -> tuple[MetricWindow, ...]:
     return tuple(windows) if windows else (MetricWindow("all", 0.0, stop_time),)
 
 
+#: The kinds of FMU the fmu engine can run (``[scenario] fmus``).
+FMU_KINDS = ("pythonfmu", "native")
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Load and validate a scenario file.
 
@@ -376,6 +385,7 @@ def parse_scenario(data: dict[str, Any], path: Path) -> Scenario:
     if not is_multiple(stop_time, step):
         expected = f"an integer multiple of scenario.step ({step!r})"
         raise head.error("stop_time", expected, describe(stop_time))
+    fmu_kind = head.string("fmus", "pythonfmu", choices=FMU_KINDS)
     head.finish()
     plant = _read_plant(root.subtable("plant"), step)
     reference_tab = root.subtable("reference")
@@ -407,4 +417,5 @@ def parse_scenario(data: dict[str, Any], path: Path) -> Scenario:
         wiring.links,
         wiring.events,
         expectations,
+        fmu_kind,
     )
