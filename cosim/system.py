@@ -114,6 +114,9 @@ def controller_parameters(scenario: Scenario) -> dict[str, float | str]:
             lmi_margin=config.lmi_margin,
             eps_margin=config.eps_margin,
             check_tol=config.check_tol,
+            relaxation=config.relaxation,
+            eps_step=config.eps_step,
+            ladder_steps=config.ladder_steps,
         )
         params.update({f"c{j}": c for j, c in enumerate(config.c_weights, start=1)})
     elif isinstance(config, DFLConfig):

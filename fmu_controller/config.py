@@ -13,6 +13,10 @@ def _check_positive(owner: object, names: tuple[str, ...]) -> None:
             raise ValueError(f"{type(owner).__name__}.{name} must be a positive finite number, got {value!r}")
 
 
+#: The relaxation policies of S3 (MHHinfConfig.relaxation), in the order of the docs' table.
+RELAXATION_POLICIES = ("least_r", "joint", "ladder")
+
+
 @dataclass(frozen=True)
 class MHHinfConfig:
     """Moving-horizon H∞ controller of Section III, Algorithm 1.
@@ -28,8 +32,19 @@ class MHHinfConfig:
         umax_grid: number of points on [t_k, t_k + Ts] on which the minimum of (13) is taken [-].
         lmi_margin: margin δ that makes the strict inequalities of (12b) and Q ≻ 0 numerical:
             (12b) ⪯ −δ I, Q ⪰ δ I [-].
-        eps_margin: relative slack added to the least feasible r when ε > 0 is needed [-].
+        eps_margin: relative slack added to the least feasible r when ε > 0 is needed
+            (policy "least_r") [-].
         check_tol: tolerance of the eigenvalue check of every accepted solution [-].
+        relaxation: how S3 of Algorithm 1 chooses ε > 0 where ε = 0 gives no valid point, one
+            of :data:`RELAXATION_POLICIES` (the algorithms: ``MovingHorizonHinf._solve``):
+            "least_r", the least feasible r times (1 + eps_margin) (with eps_margin 1e-4,
+            the controller before the policies, bitwise); "joint" (default), the joint
+            optimum of q1 r + q2 γ² with r free; "ladder", the paper's ε = eps_step,
+            2 eps_step, … up to ladder_steps rungs. Chosen by the table in
+            docs/control_quality.md: the joint optimum has the smallest γ̄ (with least_r at
+            eps_margin ≥ 0.05, equal tracking and torque) and the fewest solves.
+        eps_step: the ladder's step Δε [-].
+        ladder_steps: the ladder's number of rungs after ε = 0 [-].
     """
 
     Ts: float = 0.2
@@ -42,9 +57,20 @@ class MHHinfConfig:
     lmi_margin: float = 1e-6
     eps_margin: float = 1e-4
     check_tol: float = 1e-7
+    relaxation: str = "joint"
+    eps_step: float = 0.1
+    ladder_steps: int = 100
 
     def __post_init__(self) -> None:
-        _check_positive(self, ("Ts", "r_c", "q1", "q2", "tau_max", "lmi_margin", "eps_margin", "check_tol"))
+        _check_positive(
+            self, ("Ts", "r_c", "q1", "q2", "tau_max", "lmi_margin", "eps_margin", "check_tol", "eps_step")
+        )
+        if self.relaxation not in RELAXATION_POLICIES:
+            choices = ", ".join(RELAXATION_POLICIES)
+            raise ValueError(f"MHHinfConfig.relaxation must be one of {choices}, got {self.relaxation!r}")
+        if not (isinstance(self.ladder_steps, int) and not isinstance(self.ladder_steps, bool)
+                and self.ladder_steps >= 1):
+            raise ValueError(f"MHHinfConfig.ladder_steps must be an integer ≥ 1, got {self.ladder_steps!r}")
         if (
             len(self.c_weights) != 5
             or not all(math.isfinite(c) and c >= 0 for c in self.c_weights)

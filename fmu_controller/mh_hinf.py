@@ -1,9 +1,10 @@
 """Algorithm 1 of Section III-C: the moving-horizon H∞ tracking controller.
 
 At each sampling instant t_k = k·Ts the controller solves the LMI problem (31)
-(S2 at k = 0 without (12e), S3 afterwards), relaxing ε to the least feasible value
-when ε = 0 is infeasible, checks (32), and updates K_k = Y Q⁻¹, P_k = Q⁻¹ and p_k
-by (14) (S4). At every communication point it applies (16),
+(S2 at k = 0 without (12e), S3 afterwards), relaxing ε > 0 where ε = 0 gives no valid
+point by the policy of ``MHHinfConfig.relaxation`` (:meth:`MovingHorizonHinf._solve`),
+checks (32), and updates K_k = Y Q⁻¹, P_k = Q⁻¹ and p_k by (14) (S4). At every
+communication point it applies (16),
 u = K_k (ξ − ξ_d) + u_d, to the newest measurement (S5), and never commands more
 than ``tau_max``: a torque beyond it is clipped and the ``status`` says so.
 """
@@ -25,6 +26,10 @@ from references.flat import FlatReference, wrap_angle
 #: Lower bound on u_jk,max of (13) [N·m], so that (12d) stays meaningful where u_d
 #: comes within this of the limit (the reference is then flagged as infeasible).
 U_MAX_FLOOR = 1e-3
+
+#: The bound on r of the "joint" policy's solve, as a multiple of r_c: far above any least r
+#: met (≤ 7 on the paper's run), so that it is inactive and the point is the joint optimum.
+JOINT_R_BOUND = 1e4
 
 
 def tracking_error(xi: np.ndarray, xi_d: np.ndarray) -> np.ndarray:
@@ -144,7 +149,34 @@ class MovingHorizonHinf:
     def _solve(
         self, A: np.ndarray, x_e: np.ndarray, u_max: np.ndarray, dissipation: float | None, least_first: bool
     ) -> tuple[LMISolution | None, LMIData, float, list[LMISolution]]:
-        """S2/S3: (31) with ε = 0; if that gives no valid point, with the least feasible ε.
+        """S2/S3 of Algorithm 1 for one instant: the relaxation policy's decision, in one place.
+
+        Every policy first tries (31) with ε = 0 (the paper's S3), except where it skips a try
+        that ``least_first`` says is likely infeasible and a policy-specific solve decides it
+        exactly; where ε = 0 gives no valid point (solved, and passing the eigenvalue check of
+        :meth:`HinfLMI.check_solution`), the policy of ``config.relaxation`` picks ε > 0:
+
+        - "least_r" (:meth:`_solve_least_r`): ε from the least feasible r (the least-r problem,
+          r free, minimise r): ε = max(eps_margin, r*(1 + eps_margin)/r_c − 1); then (31) with
+          r ≤ r_c(1 + ε).
+        - "joint" (:meth:`_solve_joint`): the joint optimum of q1 r + q2 γ² with r free (the
+          bound on r set to JOINT_R_BOUND·r_c, inactive); ε = max(0, r/r_c − 1) of that point.
+        - "ladder" (:meth:`_solve_ladder`): ε = eps_step, 2 eps_step, … (ladder_steps rungs),
+          the first with a valid point.
+
+        Returns (accepted solution or None, its data, ε, every solution computed, in order).
+        """
+        if self.config.relaxation == "joint":
+            return self._solve_joint(A, x_e, u_max, dissipation, least_first)
+        if self.config.relaxation == "ladder":
+            return self._solve_ladder(A, x_e, u_max, dissipation)
+        return self._solve_least_r(A, x_e, u_max, dissipation, least_first)
+
+    def _solve_least_r(
+        self, A: np.ndarray, x_e: np.ndarray, u_max: np.ndarray, dissipation: float | None, least_first: bool
+    ) -> tuple[LMISolution | None, LMIData, float, list[LMISolution]]:
+        """Policy "least_r" (the behaviour before the policies existed, kept bitwise): (31) with
+        ε = 0; if that gives no valid point, with the least feasible ε.
 
         The least feasible ε comes from the least-r problem (r free): ε = r*(1 + margin)/r_c − 1.
         With ``least_first`` (ε = 0 is likely infeasible) the least-r problem is solved
@@ -176,6 +208,48 @@ class MovingHorizonHinf:
         data = LMIData(A, x_e, u_max, dissipation, r_c * (1.0 + eps))
         accepted, tried = self.lmi.solve_valid(data)
         return accepted, data, eps, solutions + tried
+
+    def _solve_joint(
+        self, A: np.ndarray, x_e: np.ndarray, u_max: np.ndarray, dissipation: float | None, least_first: bool
+    ) -> tuple[LMISolution | None, LMIData, float, list[LMISolution]]:
+        """Policy "joint": the joint optimum of q1 r + q2 γ² over (Q, Y, g, r), r free.
+
+        1. Unless ``least_first``: (31) with ε = 0; a valid point is accepted with ε = 0.
+        2. (31) with r ≤ JOINT_R_BOUND·r_c (inactive: the joint optimum); a valid point is
+           accepted with ε = max(0, r/r_c − 1), its data recorded with r_max = r_c(1 + ε).
+           Where r ≤ r_c this is the optimum of (31) with ε = 0 as well (the bound r ≤ r_c
+           does not bind), so step 1 is skipped where it is likely infeasible.
+        """
+        r_c = self.config.r_c
+        data = LMIData(A, x_e, u_max, dissipation, r_c)
+        solutions: list[LMISolution] = []
+        if not least_first:
+            valid, tried = self.lmi.solve_valid(data)
+            solutions += tried
+            if valid is not None:
+                return valid, data, 0.0, solutions
+        accepted, tried = self.lmi.solve_valid(LMIData(A, x_e, u_max, dissipation, JOINT_R_BOUND * r_c))
+        solutions += tried
+        if accepted is None:
+            return None, data, 0.0, solutions
+        eps = max(0.0, accepted.r / r_c - 1.0)
+        return accepted, LMIData(A, x_e, u_max, dissipation, r_c * (1.0 + eps)), eps, solutions
+
+    def _solve_ladder(
+        self, A: np.ndarray, x_e: np.ndarray, u_max: np.ndarray, dissipation: float | None
+    ) -> tuple[LMISolution | None, LMIData, float, list[LMISolution]]:
+        """Policy "ladder" (the paper's "increasing ε"): (31) with ε = i·eps_step for
+        i = 0, 1, …, ladder_steps, the first valid point accepted; none: no point."""
+        solutions: list[LMISolution] = []
+        data = LMIData(A, x_e, u_max, dissipation, self.config.r_c)
+        for i in range(self.config.ladder_steps + 1):
+            eps = i * self.config.eps_step
+            data = LMIData(A, x_e, u_max, dissipation, self.config.r_c * (1.0 + eps))
+            valid, tried = self.lmi.solve_valid(data)
+            solutions += tried
+            if valid is not None:
+                return valid, data, eps, solutions
+        return None, data, 0.0, solutions
 
     def _sample(
         self, t: float, xi: np.ndarray, xi_d: np.ndarray, u_d: np.ndarray, u_max: np.ndarray

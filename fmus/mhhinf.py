@@ -7,12 +7,19 @@ from typing import Any
 from pythonfmu import DefaultExperiment
 
 from fmu_controller.base import same_instant
-from fmu_controller.config import MHHinfConfig
+from fmu_controller.config import RELAXATION_POLICIES, MHHinfConfig
 from fmu_controller.mh_hinf import MovingHorizonHinf
 from fmus.controller import ControllerSlave
 from fmus.guard import non_negative
 
 _C_UNITS = ("1/m", "1/m", "1/rad", "s/m", "s/rad")
+
+
+def _check_relaxation(text: str) -> str | None:
+    """None if ``text`` names a relaxation policy, else why not."""
+    if text in RELAXATION_POLICIES:
+        return None
+    return f"expected one of {', '.join(RELAXATION_POLICIES)}, got {text!r}"
 
 
 class MHHinfController(ControllerSlave):
@@ -49,6 +56,17 @@ class MHHinfController(ControllerSlave):
         self.add_parameter(
             "check_tol", c.check_tol, "1", "tolerance of the eigenvalue check of each solution"
         )
+        self.add_string_parameter(
+            "relaxation", c.relaxation,
+            "how epsilon > 0 is chosen where epsilon = 0 is infeasible: " + ", ".join(RELAXATION_POLICIES)
+            + " (least r times 1 + eps_margin; joint optimum of q1 r + q2 gamma^2, r free; "
+            "epsilon = eps_step, 2 eps_step, ...)",
+            _check_relaxation,
+        )
+        self.add_parameter("eps_step", c.eps_step, "1", "step of epsilon of the ladder policy")
+        self.add_integer_parameter(
+            "ladder_steps", c.ladder_steps, "rungs of the ladder policy after epsilon = 0", 1
+        )
 
     def model_tau_max(self) -> float:
         return self.values["tau_max"]
@@ -66,6 +84,9 @@ class MHHinfController(ControllerSlave):
             lmi_margin=v["lmi_margin"],
             eps_margin=v["eps_margin"],
             check_tol=v["check_tol"],
+            relaxation=self.texts["relaxation"],
+            eps_step=v["eps_step"],
+            ladder_steps=int(v["ladder_steps"]),
         )
 
     def make_controller(self) -> MovingHorizonHinf:

@@ -65,7 +65,7 @@ def controller_parameters(scenario: Scenario, variables: Sequence[str]) -> dict[
         value = getattr(spec.config, field.name)
         if field.name == "c_weights":
             values.update({f"c{j}": c for j, c in enumerate(value, start=1)})
-        elif field.name in variables:
+        elif field.name in variables and not isinstance(value, str):  # relaxation: its start value
             values[field.name] = value
     missing = [n for n in values if n not in variables]
     assert not missing, f"the FMU lacks parameters {missing}"
@@ -217,8 +217,9 @@ def test_model_description(built_fmus, name):
         assert v.description, f"{v.name} has no description"
         if v.type == "Real":
             assert v.unit in declared, f"{v.name}: unit {v.unit!r} not in UnitDefinitions"
-        elif v.type == "String":  # the controllers' reference definition
-            assert (v.name, v.causality, v.variability) == ("reference", "parameter", "fixed"), v.name
+        elif v.type == "String":  # the controllers' reference definition, MH-H∞'s relaxation policy
+            assert v.name in ("reference", "relaxation"), v.name
+            assert (v.causality, v.variability) == ("parameter", "fixed"), v.name
         else:
             assert v.type == "Integer", v.name
             expected = "discrete" if v.causality in ("output", "input", "local") else "fixed"

@@ -230,3 +230,92 @@ def test_every_fmu_of_a_build_carries_the_library(built_fmus: dict[str, Path]) -
     for name, path in built_fmus.items():
         with zipfile.ZipFile(path) as fmu:
             assert any(n.endswith("fmu_controller/_sdp_ipm.abi3.so") for n in fmu.namelist()), name
+
+
+def _recorded_instances(name: str, stop: float, **config: object) -> tuple[HinfLMI, list[LMIData], list[str]]:
+    """Instances of a recorded run: those solved with ε > 0 (r bounded at r_c(1 + ε)), and,
+    from every 5th instant with (12e), the same data with its corner moved a tenth of the way
+    from the accepted r to the least r, so that (12e) binds (on the shipped runs it never does
+    at the accepted point: its slack is ≥ 2 %). Nearer the least r the optimum is ill-posed:
+    halfway, the method, Clarabel and cvxpy at 1e-10 differ by up to 1.2e-3 (relative)."""
+    from dataclasses import replace
+
+    from cosim.engine import build_objects, run_python
+    from cosim.scenario.format import load_scenario
+    from tests.conftest import SCENARIOS
+
+    scenario = load_scenario(SCENARIOS / f"{name}.toml")
+    spec = replace(scenario.controller, config=replace(scenario.controller.config, **config))
+    scenario = replace(scenario, stop_time=stop, controller=spec)
+    objects = build_objects(scenario)
+    run_python(scenario, objects=objects)
+    ctrl = objects.controller
+    cases, kinds = [], []
+    for rec in ctrl.records:
+        d = rec.data
+        if rec.eps > 0:
+            cases.append(d)
+            kinds.append("relaxed")
+        elif d.dissipation is not None and rec.k % 5 == 0:
+            least = ctrl.lmi.solve(replace(d, r_max=None)).r
+            if rec.accepted.r - least > 1e-3 * rec.accepted.r:
+                cases.append(replace(d, dissipation=rec.accepted.r - 0.1 * (rec.accepted.r - least)))
+                kinds.append("12e active")
+    return ctrl.lmi, cases, kinds
+
+
+@pytest.mark.parametrize(
+    ("name", "stop", "config"),
+    [
+        ("paper_fig4", 25.0, {"relaxation": "least_r", "eps_margin": 1e-4}),  # r at the least r: hard
+        ("paper_fig4", 25.0, {}),  # the default policy
+        ("fault_disturbance_2x", 25.0, {}),
+        ("fault_heavy_robot", 25.0, {}),
+    ],
+)
+def test_same_optimum_as_clarabel_on_relaxed_and_12e_active_instances(name: str, stop: float, config: dict) -> None:  # noqa: E501
+    """The instances that decide the closed loop, from recorded runs: (31) with r bounded at
+    r_c(1 + ε) > r_c, and with (12e) binding. The method (or Clarabel where it gives an
+    instance up) and Clarabel alone: the same status, both points valid, the same optimal
+    cost to 1e-6 where relaxed and 5e-6 where (12e) binds (measured: 1.9e-6 on the paper's
+    run, where Clarabel itself is 2.1e-6 from cvxpy's statement of (31) at 1e-10). Measured
+    to 25 s, the method solves every relaxed instance itself except on fault_disturbance_2x
+    with the least r plus 1e-4 (the old default), where it gives up 28 of 53 (25 numerical
+    failures, 3 iteration limits; Clarabel solves them); with the joint optimum it solves
+    all 52 there."""
+    lmi, cases, kinds = _recorded_instances(name, stop, **config)
+    assert "relaxed" in kinds and "12e active" in kinds
+    clarabel = HinfLMI(lmi.model, lmi.r_c, lmi.q1, lmi.q2, lmi.margin, lmi.check_tol, native=False)
+    for data, kind in zip(cases, kinds, strict=True):
+        a, b = lmi.solve(data), clarabel.solve(data)
+        assert a.status == b.status == "optimal", (kind, a.message, b.message)
+        assert lmi.check_solution(data, a) == [] and clarabel.check_solution(data, b) == []
+        cost_a, cost_b = lmi.q1 * a.r + lmi.q2 * a.g, lmi.q1 * b.r + lmi.q2 * b.g
+        assert cost_a == pytest.approx(cost_b, rel=1e-6 if kind == "relaxed" else 5e-6), kind
+        if kind == "12e active":
+            # it binds: r at the corner, to the solvers' absolute gap tolerance (1e-9 on r ~ 4e-4)
+            assert min(a.r, b.r) >= data.dissipation * (1 - 1e-6) - 1e-8, kind
+
+
+def test_same_optimum_as_clarabel_away_from_the_paper_weights() -> None:
+    """r_c = 2.5, q = (0.5, 3), u_max at 30 %: every term that carries r_c or q differs from
+    the paper's tuning, so an r_c or a weight in the wrong place gives a different optimum."""
+    em = ErrorModel.from_parameters(P, (2, 2, 0.7, 0.5, 0.5))
+    native = HinfLMI(em, 2.5, 0.5, 3.0, 1e-6, 1e-7)
+    clarabel = HinfLMI(em, 2.5, 0.5, 3.0, 1e-6, 1e-7, native=False)
+    solved = 0
+    for data in _instances():
+        data = LMIData(data.A, data.x_e, 0.3 * data.u_max, data.dissipation,
+                       None if data.r_max is None else 2.5 * data.r_max)
+        a, b = native.solve(data), clarabel.solve(data)
+        assert a.status == b.status, (a.message, b.message)
+        if not a.ok:
+            continue
+        solved += 1
+        assert native.check_solution(data, a) == [] and clarabel.check_solution(data, b) == []
+        if data.r_max is not None:
+            assert 0.5 * a.r + 3.0 * a.g == pytest.approx(0.5 * b.r + 3.0 * b.g, rel=1e-6, abs=1e-9)
+        else:  # the least r: its optimal face is flat in g (cost r + 1e-6 g); measured, the two
+            # differ by up to 3.1e-6 (relative), cvxpy at 1e-10 between them
+            assert a.r == pytest.approx(b.r, rel=1e-5)
+    assert solved > 10

@@ -308,3 +308,48 @@ def test_lapack_loading_leaves_an_imported_scipy_linalg_alone() -> None:
     proc = subprocess.run([sys.executable, "-c", script], cwd=Path(__file__).resolve().parent.parent,
                           capture_output=True, text=True, timeout=120)
     assert proc.stdout.split() == ["True", "False"], proc.stderr[-2000:]
+
+
+@pytest.fixture(scope="module")
+def lmi_rc() -> HinfLMI:
+    """r_c = 2.5 and q = (0.5, 3): away from the paper's tuning, where every r_c and q shows."""
+    return HinfLMI(ErrorModel.from_parameters(P, (2, 2, 0.7, 0.5, 0.5)), 2.5, 0.5, 3.0, 1e-6, 1e-7)
+
+
+def test_12d_bounds_the_torque_over_the_ellipsoid_at_r_c_not_1(lmi_rc: HinfLMI) -> None:
+    """(12d) is u²/r_c: by (27), max over {x : xᵀQ⁻¹x ≤ r_c} of |e_jᵀ Y Q⁻¹ x| is
+    sqrt(r_c · e_jᵀ Y Q⁻¹ Yᵀ e_j), and it must not exceed u_jk,max; with u_max small (12d)
+    binds, so the bound is met with equality (u²·r_c instead would allow r_c times more)."""
+    r_c = lmi_rc.r_c
+    for t in (3.0, 9.0):
+        data = data_at(t, np.array([0.05, -0.1, 0.1, 0.05, -0.05]), r_max=r_c)
+        data = replace(data, u_max=np.array([0.05, 0.08]))
+        sol = lmi_rc.solve(data)
+        assert sol.ok and lmi_rc.check_solution(data, sol) == []
+        K = sol.Y @ np.linalg.inv(sol.Q)
+        peak = np.sqrt(r_c * np.einsum("ji,ik,jk->j", K, sol.Q, K))  # sqrt(r_c e_jᵀ K Q Kᵀ e_j)
+        assert np.all(peak <= data.u_max * (1 + 1e-6))
+        assert np.max(peak / data.u_max) > 1 - 1e-4  # binding: the test sees the factor r_c
+        # and the worst x on the ellipsoid attains it
+        for j in range(2):
+            x = r_c**0.5 * sol.Q @ K[j] / np.sqrt(K[j] @ sol.Q @ K[j])
+            assert x @ np.linalg.solve(sol.Q, x) == pytest.approx(r_c, rel=1e-9)
+            assert abs(K[j] @ x) == pytest.approx(peak[j], rel=1e-9)
+
+
+@pytest.mark.parametrize("t", [0.0, 9.0])
+def test_direct_and_cvxpy_forms_agree_at_r_c_and_q_not_the_papers(lmi_rc: HinfLMI, t: float) -> None:
+    """The comparison of the two forms at r_c = 2.5, q = (0.5, 3), with (12d) binding."""
+    cvx = CvxpyHinfLMI(lmi_rc.model, lmi_rc.r_c, lmi_rc.q1, lmi_rc.q2, lmi_rc.margin, lmi_rc.check_tol, 1e-10)
+    x_e = np.array([0.05, -0.1, 0.1, 0.05, -0.05])
+    cases = [replace(data_at(t, x_e, r_max=2.5), u_max=np.array([0.05, 0.08])),
+             data_at(t, x_e, r_max=2.5), data_at(t, x_e, r_max=None),
+             data_at(0.0, XE0, r_max=2.5 * 1.5)]
+    for data in cases:
+        a, b = lmi_rc.solve(data), cvx.solve(data)  # cvxpy may call its point "inaccurate"
+        same = a.ok == b.ok and (a.status == "infeasible") == (b.status == "infeasible")
+        assert same, (a.message, b.message)
+        if a.ok:
+            assert lmi_rc.check_solution(data, a) == [] and lmi_rc.check_solution(data, b) == []
+            optimum = _objective(lmi_rc, data, b)
+            assert _objective(lmi_rc, data, a) == pytest.approx(optimum, rel=1e-6, abs=1e-9)

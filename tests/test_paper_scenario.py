@@ -44,13 +44,18 @@ def test_converges_is_pushed_off_by_the_disturbance_and_converges_again(paper_ru
 
 
 def test_gamma_rises_with_the_disturbance_and_falls_back(paper_run: Run) -> None:
-    """Remark 3.2: the controller relaxes the performance level when it must, and restores it."""
+    """Remark 3.2: the controller relaxes the performance level when it must, and restores it.
+
+    With the joint optimum (the default policy) γ rises smoothly to 0.174 at t = 17.8 s from a
+    mean of 0.064 before the disturbance (2.7×), without the jump to 1.63 that the least r
+    plus 1e-4 gave (tests/test_policy.py has that one), and falls back to 0.063."""
     gamma = paper_run.columns["controller.gamma"]
     before = gamma[paper_run.window(10.0, 15.0)].mean()
     during = gamma[paper_run.window(16.0, 20.0)].max()
     after = gamma[paper_run.window(30.0, 50.0)].mean()
     assert np.all(np.isfinite(gamma)) and np.all(gamma > 0)
-    assert during > 5 * before
+    assert during > 2 * before
+    assert during < 0.2  # Fig. 5 without the jump: γ̄ of the joint optimum, 0.1773 (at t = 0)
     assert after < 1.5 * before
 
 

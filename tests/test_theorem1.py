@@ -33,7 +33,7 @@ def test_energies_margins_and_gain_in_closed_form() -> None:
     t = np.linspace(0.0, 10.0, 1001)
     w1 = np.where((t >= 2.0 - 1e-9) & (t < 4.0 - 1e-9), 3.0, 0.0)
     cols = columns(t, np.full(t.size, 0.1), w1, np.full(t.size, 0.1), np.full(t.size, 0.25))
-    th = theorem1_metrics(cols, PAPER_C, r_c=2.0)
+    th = theorem1_metrics(cols, PAPER_C, r_c=2.0, Ts=0.5)
     assert th["z_energy"] == pytest.approx(0.4, rel=1e-12)
     assert th["w_energy"] == pytest.approx(18.0, rel=1e-12)
     assert th["V0"] == pytest.approx(0.5)
@@ -45,8 +45,11 @@ def test_energies_margins_and_gain_in_closed_form() -> None:
     # least γ̄ for (30): max over t of sqrt((Z − V0)⁺ / W), at t = 10: sqrt(−0.1⁻ …) → 0: Z ≤ V0
     # until t = 12.5 s, beyond the run
     assert th["gain_needed_30"] == pytest.approx(0.0, abs=1e-12)
-    # (25) with V(t) = 0.5 constant: 0 ≤ ∫ γ² ‖w‖² − ‖z‖² = 0.18 − 0.4 fails by 0.22 at t = 10
+    # (25) at t_k = 0.5 k with V(t) = 0.5 constant: 0 ≤ ∫ γ² ‖w‖² − ‖z‖², worst at t = 10:
+    # 0.18 − 0.4; at t = 0.5 it is −0.02 (before any w), so it fails from the first instant
     assert th["margin_25"] == pytest.approx(0.18 - 0.4, rel=1e-9) and th["holds_25"] is False
+    # without a sampling period there is no row where the held output is V(t): no verdict
+    assert theorem1_metrics(cols, PAPER_C, r_c=2.0)["holds_25"] is None
 
 
 def test_inequality_that_fails_and_the_gamma_it_would_need() -> None:

@@ -101,7 +101,7 @@ def _running_integral(t: np.ndarray, f: np.ndarray, held: bool) -> np.ndarray:
 
 
 def theorem1_metrics(
-    columns: Mapping[str, np.ndarray], c_weights: Sequence[float], r_c: float | None
+    columns: Mapping[str, np.ndarray], c_weights: Sequence[float], r_c: float | None, Ts: float | None = None
 ) -> dict[str, object]:
     """Theorem 1's dissipation inequality measured on a run.
 
@@ -113,9 +113,11 @@ def theorem1_metrics(
         (30)  Z(t) = ∫_{t_0}^t ‖z_e‖² ds  ≤  V(t_0) + γ̄² W(t),   W(t) = ∫_{t_0}^t ‖w‖² ds
         (25)  V(t, x_e(t)) − V(t_0) ≤ ∫_{t_0}^t γ(s)² ‖w‖² − ‖z_e‖² ds,  V(t) = r_c · lyapunov_ratio(t)
 
-    for every row t. ``margin_30`` / ``margin_25`` are the least (right − left) over the rows
-    [same unit as Z]; ``holds_30`` / ``holds_25`` say whether it is ≥ 0. (25) uses the
-    controller's own V (from its measurement, held between its communication points).
+    (30) at every row t, (25) at the sampling instants t_k = k·Ts, k ≥ 1 (``Ts`` given), the
+    only rows where the controller's output lyapunov_ratio is V(t_k) = x_e(t_k)ᵀ P_k x_e(t_k)
+    (from its measurement; it is held in between, where it is not V(t)). ``margin_30`` /
+    ``margin_25`` are the least (right − left) [same unit as Z]; ``holds_30`` / ``holds_25``
+    say whether it is ≥ 0.
     ``gain`` is the measured gain from w to z_e, sqrt(∫_{t_w}^T ‖z_e‖² / ∫ ‖w‖²) from the first
     row t_w where w ≠ 0 (any controller; None without disturbance); ``gain_needed_30`` the
     least γ̄ with which (30) would hold at every row, max_t sqrt((Z(t) − V(t_0))⁺ / W(t)).
@@ -146,7 +148,10 @@ def theorem1_metrics(
     g_held = np.where(np.isfinite(gamma), gamma, gamma_bar)
     GW = _running_integral(t, g_held**2 * w2, held=True)
     V = r_c * ratio
-    slack25 = np.where(np.isfinite(V), V0 - V + GW - Z, np.inf)
+    at_instant = np.zeros(t.size, dtype=bool)
+    if Ts is not None:
+        at_instant = (np.abs(t - Ts * np.round(t / Ts)) <= TIME_TOL) & (t > t[0] + TIME_TOL)
+    slack25 = (V0 - V + GW - Z)[at_instant & np.isfinite(V)]
     # the rows where (30) cannot hold for any γ̄: Z(t) > V0 while W(t) = 0
     unreachable = bool(np.any((W <= 0) & (Z > V0)))
     out.update(
@@ -155,8 +160,8 @@ def theorem1_metrics(
         margin_30=_num(slack30.min()),
         holds_30=bool(slack30.min() >= 0.0),
         gain_needed_30=None if unreachable else _num(needed.max()),
-        margin_25=_num(slack25.min()),
-        holds_25=bool(slack25.min() >= 0.0),
+        margin_25=_num(slack25.min()) if slack25.size else None,
+        holds_25=bool(slack25.min() >= 0.0) if slack25.size else None,
     )
     return out
 
@@ -254,7 +259,7 @@ def compute_metrics(
     metrics["rows_limited"] = int(np.count_nonzero(status & int(Status.LIMITED)))
     metrics["rows_low_speed_guard"] = int(np.count_nonzero(status & int(Status.LOW_SPEED_GUARD)))
     metrics["solve_time"] = _solve_time_metrics(solve_time)
-    metrics["theorem1"] = theorem1_metrics(columns, c_weights, r_c) if t.size else None
+    metrics["theorem1"] = theorem1_metrics(columns, c_weights, r_c, Ts) if t.size else None
     return metrics
 
 

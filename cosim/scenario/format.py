@@ -32,7 +32,7 @@ from cosim.scenario.wiring import (
     fmu_variables,
     missing_plant_variables,
 )
-from fmu_controller.config import DFL_GAIN_SETS, DFLConfig, MHHinfConfig
+from fmu_controller.config import DFL_GAIN_SETS, RELAXATION_POLICIES, DFLConfig, MHHinfConfig
 from plant_models.parameters import RobotParameters
 
 __all__ = [
@@ -238,10 +238,12 @@ def _read_plant(tab: Table, base_step: float) -> PlantSpec:
 
 def _read_mh_hinf(tab: Table, plant: RobotParameters) -> MHHinfConfig:
     d = MHHinfConfig(tau_max=plant.tau_max)  # the controller's limit defaults to the robot's
-    positive = ("Ts", "r_c", "q1", "q2", "tau_max", "lmi_margin", "eps_margin", "check_tol")
+    positive = ("Ts", "r_c", "q1", "q2", "tau_max", "lmi_margin", "eps_margin", "check_tol", "eps_step")
     params: dict[str, Any] = tab.positives(positive, d)
     params["c_weights"] = tab.numbers("c_weights", 5, d.c_weights, nonnegative=True)
     params["umax_grid"] = tab.integer("umax_grid", d.umax_grid, minimum=2)
+    params["relaxation"] = tab.string("relaxation", d.relaxation, choices=RELAXATION_POLICIES)
+    params["ladder_steps"] = tab.integer("ladder_steps", d.ladder_steps, minimum=1)
     return tab.build(MHHinfConfig, **params)
 
 
