@@ -16,6 +16,8 @@
 #   MUTATE    files to mutate (default: mh_hinf.py lmi.py linearisation.py config.py)
 #   TESTS     test files (default below; the slow ones are deselected with -m "not slow")
 #   MAX_TIME  seconds (default 0)
+#   MUTANTS_FILE  a file of mutant names or fnmatch patterns, one a line (default: every mutant),
+#             e.g. the survivors of an earlier run, to see which the tests now kill
 #   MUTMUT_CHILDREN  workers (default 1: the machine is shared)
 set -euo pipefail
 ROOT=$(git -C "$(dirname "$0")" rev-parse --show-toplevel)
@@ -53,11 +55,13 @@ for t in $TESTS; do [ -f "$t" ] && selected="$selected    $t"$'\n'; done
   printf "%s" "$selected"
 } > setup.cfg
 echo "mutation run of $REV in $OUT: $MUTATE"
+names=()
+if [ -n "${MUTANTS_FILE:-}" ]; then mapfile -t names < "$MUTANTS_FILE"; fi
 start=$(date +%s)
 if [ "$MAX_TIME" -gt 0 ]; then
-  timeout --signal=INT "$MAX_TIME" "$PY" -m mutmut run --max-children "$CHILDREN" >mutmut.log 2>&1 || true
+  timeout --signal=INT "$MAX_TIME" "$PY" -m mutmut run --max-children "$CHILDREN" "${names[@]}" >mutmut.log 2>&1 || true
 else
-  "$PY" -m mutmut run --max-children "$CHILDREN" >mutmut.log 2>&1 || true
+  "$PY" -m mutmut run --max-children "$CHILDREN" "${names[@]}" >mutmut.log 2>&1 || true
 fi
 echo "ran $(( $(date +%s) - start )) s"
 "$PY" -m mutmut export-cicd-stats >/dev/null 2>&1 || true
