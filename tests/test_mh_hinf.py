@@ -1,0 +1,87 @@
+"""MovingHorizonHinf without a plant: the sampling instants, (16) at an instant, a state saved
+and restored, and reset. Measurements are the reference plus a fixed offset, so that every
+instant solves (31) and the gain matters (the paper's start relaxes ε)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from fmu_controller.config import MHHinfConfig
+from fmu_controller.mh_hinf import MovingHorizonHinf, tracking_error
+from plant_models import RobotParameters
+from references.flat import EightReference
+
+P = RobotParameters()
+OFFSET = np.array([0.0, -0.3, 0.2, 0.1, 0.05])  # [m, m, rad, m/s, rad/s]
+
+
+def controller(**config: object) -> MovingHorizonHinf:
+    return MovingHorizonHinf(MHHinfConfig(**config), EightReference(P), P)
+
+
+def measurement(ctrl: MovingHorizonHinf, t: float) -> np.ndarray:
+    xi_d, _ = ctrl.reference.at(t)
+    return xi_d + OFFSET * math.exp(-0.1 * t)
+
+
+def outputs(ctrl: MovingHorizonHinf, times: np.ndarray) -> list[tuple]:
+    out = []
+    for t in times:
+        o = ctrl.evaluate(float(t), measurement(ctrl, float(t)))
+        out.append((*o.tau, *o.xi_d, o.status, o.gamma, o.eps, o.lyapunov_ratio, o.solves))
+    return out
+
+
+def same(a: list[tuple], b: list[tuple]) -> bool:
+    return all(np.array_equal(np.array(x), np.array(y), equal_nan=True) for x, y in zip(a, b, strict=True))
+
+
+def test_only_the_sampling_instants_solve_and_a_skipped_one_is_refused() -> None:
+    ctrl = controller()
+    first = ctrl.evaluate(0.0, measurement(ctrl, 0.0))
+    assert first.solves >= 1 and ctrl.k == 1
+    between = ctrl.evaluate(0.1, measurement(ctrl, 0.1))  # a communication point inside [t_0, t_1)
+    assert between.solves == 0 and ctrl.k == 1
+    assert np.array_equal(between.xi_d, ctrl.reference.at(0.1)[0])
+    with pytest.raises(ValueError, match=r"sampling instant t_1 = 0.2 s was skipped \(now t = 0.3 s\)"):
+        ctrl.evaluate(0.3, measurement(ctrl, 0.3))
+
+
+def test_16_at_an_instant_uses_the_reference_at_that_instant() -> None:
+    """u(t_k) = K_k (ξ − ξ_d(t_k)) + u_d(t_k), (16), clipped to ±τ_max; ξ_d(t_k) is output."""
+    ctrl = controller()
+    for t in np.arange(0.0, 2.01, 0.2):
+        xi = measurement(ctrl, float(t))
+        out = ctrl.evaluate(float(t), xi)
+        xi_d, u_d = ctrl.reference.at(float(t))
+        assert np.array_equal(out.xi_d, xi_d)
+        u = np.clip(ctrl.K @ tracking_error(xi, xi_d) + u_d, -4.0, 4.0)
+        assert np.allclose(out.tau, u, rtol=0, atol=1e-14)
+
+
+def test_a_restored_state_continues_as_the_run_it_came_from() -> None:
+    """get_state at t = 3 s (plain Python values: JSON), set_state into a fresh controller:
+    the next 3 s are bitwise those of the run that went on."""
+    times = np.round(np.arange(0.0, 6.01, 0.1), 10)
+    a = controller()
+    outputs(a, times[times <= 3.0])
+    state = json.loads(json.dumps(a.get_state()))
+    b = controller()
+    b.set_state(state)
+    assert b.get_state() == state and b.records == []
+    later = times[times > 3.0]
+    assert same(outputs(a, later), outputs(b, later))
+    assert len(b.records) == len(a.records[-len(b.records):]) == 15
+
+
+def test_reset_gives_the_run_of_a_fresh_controller() -> None:
+    times = np.round(np.arange(0.0, 2.01, 0.1), 10)
+    a = controller()
+    first = outputs(a, times)
+    a.reset()
+    assert same(outputs(a, times), first)
+    assert same(outputs(controller(), times), first)
