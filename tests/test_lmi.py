@@ -229,16 +229,16 @@ def test_direct_form_and_cvxpy_form_have_the_same_optimum(lmi: HinfLMI, cvx_lmi:
 @pytest.mark.slow
 def test_direct_and_cvxpy_forms_give_the_same_closed_loop() -> None:
     """Results within a stated tolerance when the formulation changes: the optimal Q is not
-    unique (the cost sees Q only through x_eᵀQ⁻¹x_e), and where ε > 0 the gain is very
-    sensitive to the least r (r_c(1 + ε) is r*(1 + 1e-4)). The reference is the full
-    statement of (31) in cvxpy, solved 10× tighter (1e-10) than the controller: at 1e-9 it
-    stops up to 2.5e-6 above the least r that the direct form finds, every LMI holding.
-    Measured on the paper's run against it, with the controller's interior-point method
-    solving every instance: |Δx| ≤ 2.1e-6 m, |Δy| ≤ 3.4e-6 m, |Δφ| ≤ 4.4e-6 rad,
+    unique (the cost sees Q only through x_eᵀQ⁻¹x_e). The reference is the full statement
+    of (31) in cvxpy, solved 10× tighter (1e-10) than the controller. Measured on the
+    paper's run against it with the least r plus 1e-4 (the policy before the joint optimum
+    became the default; there the gain is very sensitive to the least r, and cvxpy at 1e-9
+    stops up to 2.5e-6 above it): |Δx| ≤ 2.1e-6 m, |Δy| ≤ 3.4e-6 m, |Δφ| ≤ 4.4e-6 rad,
     |Δτ| ≤ 2.8e-4 N·m over 50 s (all in the first 25 s; Clarabel alone: 3.2e-6 m, 4.7e-6 m,
-    6.8e-6 rad, 2.6e-4 N·m); asserted with
-    2× headroom or more, over the first 25 s (transient, disturbance and recovery), with
-    the same status bits at every sampling instant."""
+    6.8e-6 rad, 2.6e-4 N·m). With the default joint optimum, over 25 s: |Δx| ≤ 2.2e-6 m,
+    |Δy| ≤ 1.1e-6 m, |Δφ| ≤ 4.5e-6 rad, |Δτ| ≤ 4.1e-5 N·m. Asserted with 2× headroom or
+    more over both, over the first 25 s (transient, disturbance and recovery), with the
+    same status bits at every sampling instant."""
     from cosim.engine import build_objects, run_python
     from cosim.results.writer import COLUMNS
     from cosim.scenario.format import load_scenario
