@@ -225,3 +225,27 @@ def test_policies_are_refused_by_name_and_their_parameters_checked() -> None:
         MHHinfConfig(ladder_steps=0)
     with pytest.raises(ValueError, match="eps_step must be a positive finite number"):
         MHHinfConfig(eps_step=0.0)
+
+
+def test_the_policy_is_a_scenario_key_and_an_fmu_parameter(tmp_path) -> None:
+    """controller.relaxation in a scenario reaches the config and the FMU's parameters; a
+    wrong name is refused at load with one line naming the key, and by the FMU's check."""
+    from cosim.scenario.format import ScenarioError
+    from cosim.system import controller_parameters
+    from fmus.mhhinf import _check_relaxation
+
+    text = (SCENARIOS / "paper_fig4.toml").read_text()
+    good = tmp_path / "ladder.toml"
+    keys = 'kind = "mh_hinf"\nrelaxation = "ladder"\neps_step = 0.5'
+    good.write_text(text.replace('kind = "mh_hinf"', keys))
+    scenario = load_scenario(good)
+    assert scenario.controller.config.relaxation == "ladder" and scenario.controller.config.eps_step == 0.5
+    params = controller_parameters(scenario)
+    assert params["relaxation"] == "ladder" and params["eps_step"] == 0.5 and params["ladder_steps"] == 100
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace('kind = "mh_hinf"', 'kind = "mh_hinf"\nrelaxation = "fast"'))
+    with pytest.raises(ScenarioError, match=r"controller\.relaxation: expected one of 'least_r', 'joint', "
+                                            r"'ladder', got the string 'fast'"):
+        load_scenario(bad)
+    assert _check_relaxation("joint") is None
+    assert _check_relaxation("Joint") == "expected one of least_r, joint, ladder, got 'Joint'"
