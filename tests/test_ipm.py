@@ -264,6 +264,7 @@ def _recorded_instances(name: str, stop: float, **config: object) -> tuple[HinfL
     return ctrl.lmi, cases, kinds
 
 
+@pytest.mark.slow  # four recorded runs of 25 s, then each instance solved twice
 @pytest.mark.parametrize(
     ("name", "stop", "config"),
     [
