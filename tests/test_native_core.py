@@ -16,6 +16,8 @@ The core is compiled here (cc -std=c99 -O2 -fPIC -shared, -lm) and loaded with c
 
 from __future__ import annotations
 
+import dataclasses
+import importlib
 import json
 import math
 import shutil
@@ -41,23 +43,58 @@ REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = REPO / "scenarios"
 
 #: Measured bounds of |τ_C − τ_Python| [N·m] over the whole run (the closed loop is Python's, the
-#: core fed the same measurements). Where the solution of (31) is unique the two agree to
-#: round-off amplified by the LMI's conditioning (K = Y Q⁻¹ by Gauss–Jordan here, LAPACK in
-#: Python; P_k enters (12e) at the next instant): ≤ 1.5e-8 measured on these runs.
+#: core fed the same measurements), with the relaxation policy "least_r" (the controller before
+#: MHHinfConfig.relaxation existed) or "ladder". The conic data are bitwise Python's, and so
+#: are sdp_ipm's iterations; what differs is P_k = Q_k⁻¹ (Gauss–Jordan here, LAPACK in Python)
+#: in its last bits, through (12e) and x_eᵀ P x_e at the next instant, and K = Y Q⁻¹:
+#: ≤ 1.5e-8 measured on these runs.
 TAU_BOUND = {
     "paper_fig4": 1e-8,
     "fault_half_torque": 1e-8,
     "fault_heavy_robot": 1e-7,
     "step_disturbance": 1e-8,
 }
+#: With the policy "joint" (the joint optimum, r free) the same last-bit differences of P_k
+#: decide, at a few instants, whether sdp_ipm's stopping test passes one iteration earlier:
+#: then both points meet its tolerances (1e-9) but differ by an iteration's progress. Measured:
+#: 2 instants of the paper's run with 20 vs 21 iterations, |Δτ| 7.8e-6 N·m (also on
+#: fault_half_torque and fault_disturbance_2x), 1.2e-4 on fault_disturbance_5x, ≤ 2.5e-8 on the
+#: others; γ within 1.3e-5 relative.
+JOINT_TAU_BOUND = {"fault_disturbance_5x": 2e-4}
+JOINT_DEFAULT_BOUND = 1e-5
+#: the policy of the scenarios' controllers ("least_r" where MHHinfConfig has no policies)
+DEFAULT_POLICY = getattr(MHHinfConfig(), "relaxation", "least_r")
+#: pin the policy under which a test's counts were measured, where policies exist
+LEAST_R = {"relaxation": "least_r"} if hasattr(MHHinfConfig(), "relaxation") else {}
 
 
-def python_run(scenario: str | Path, native: binding.NativeCore | None = None) -> list[tuple]:
+#: With "ladder" (ε = eps_step, 2 eps_step, …; 0.5 here) the rungs below the first feasible one
+#: are certified infeasible by both (Clarabel in Python); the torques then drift by round-off as
+#: with least_r, but over longer relaxed stretches: 7.2e-8 N·m measured on the paper's run.
+LADDER_BOUND = 1e-7
+
+
+def _bound(scenario: str, policy: str, least_r_bound: float) -> float:
+    if policy == "joint":
+        return JOINT_TAU_BOUND.get(scenario, JOINT_DEFAULT_BOUND)
+    if policy == "ladder":
+        return max(least_r_bound, LADDER_BOUND)
+    return least_r_bound
+
+
+def python_run(scenario: str | Path, native: binding.NativeCore | None = None, **changes) -> list[tuple]:
     """The scenario run by the Python engine with MovingHorizonHinf, the native core (if given)
     fed the same measurement at every communication point: [(t, ξ (5,), Python's output,
     the core's output or None, whether Python's solves at t went to Clarabel)], one per
     point. The closed loop is Python's."""
     sc = load_scenario(Path(scenario))
+    if changes:  # the controller's configuration changed (e.g. its relaxation policy)
+        sc = dataclasses.replace(
+            sc,
+            controller=dataclasses.replace(
+                sc.controller, config=dataclasses.replace(sc.controller.config, **changes)
+            ),
+        )
     objects = build_objects(sc)
     py = objects.controller
     rows: list[tuple] = []
@@ -293,7 +330,7 @@ def test_reference_string_refused_with_reason(lib) -> None:
 
 
 # -- (c) Algorithm 1 ------------------------------------------------------------------------------------
-def _scenario_core(lib, scenario: str, prepared: bool = True) -> binding.NativeCore:
+def _scenario_core(lib, scenario: str, prepared: bool = True, **changes) -> binding.NativeCore:
     """The core with the scenario's controller configuration, model and reference (in the form
     binding.native_reference prepares, or as the library's JSON, which the core builds itself)."""
     sc = load_scenario(SCENARIOS / f"{scenario}.toml")
@@ -302,16 +339,20 @@ def _scenario_core(lib, scenario: str, prepared: bool = True) -> binding.NativeC
     reference = (
         binding.native_reference(definition, sc.controller.model) if prepared else json.dumps(definition)
     )
-    return binding.NativeCore(lib, sc.controller.config, sc.controller.model, reference=reference)
+    config = dataclasses.replace(sc.controller.config, **changes)
+    return binding.NativeCore(lib, config, sc.controller.model, reference=reference)
 
 
-def _compare(lib, scenario: str, prepared: bool = True) -> tuple[float, float, list[tuple]]:
+def _compare(lib, scenario: str, prepared: bool = True, **changes) -> tuple[float, float, list[tuple]]:
     """Same status, solves, ξ_d at every point; γ, ε, the Lyapunov ratio close. Returns the largest
     torque difference before and from the first instant where Python's solves went to Clarabel."""
-    core = _scenario_core(lib, scenario, prepared)
-    rows = python_run(SCENARIOS / f"{scenario}.toml", core)
+    core = _scenario_core(lib, scenario, prepared, **changes)
+    rows = python_run(SCENARIOS / f"{scenario}.toml", core, **changes)
+    policy = changes.get("relaxation", DEFAULT_POLICY)
+    rel = 1e-4 if policy == "joint" else 1e-6  # see JOINT_TAU_BOUND
     before = after = 0.0
     handed_over = False
+    flips = 0
     for t, _, a, b, clarabel in rows:
         assert a.status == b.status, f"{scenario} t = {t:g}: status {a.status} (Python) vs {b.status} (C)"
         assert a.solves == b.solves, f"{scenario} t = {t:g}: {a.solves} solves (Python) vs {b.solves} (C)"
@@ -325,16 +366,19 @@ def _compare(lib, scenario: str, prepared: bool = True) -> tuple[float, float, l
             after = max(after, d)
         else:
             before = max(before, d)
-            # the same interior-point runs: the conic data are bitwise Python's
-            assert a.iterations == b.iterations, (
+            # the same interior-point runs (the conic data are bitwise Python's); with "joint", at
+            # a few instants one iteration more or fewer (JOINT_TAU_BOUND)
+            flips += a.iterations != b.iterations
+            assert abs(a.iterations - b.iterations) <= (1 if policy == "joint" else 0), (
                 f"{scenario} t = {t:g}: iterations {a.iterations} vs {b.iterations}"
             )
             if np.isfinite(a.gamma):
-                assert b.gamma == pytest.approx(a.gamma, rel=1e-6)
-            assert b.eps == pytest.approx(a.eps, rel=1e-6, abs=1e-12)
+                assert b.gamma == pytest.approx(a.gamma, rel=rel)
+            assert b.eps == pytest.approx(a.eps, rel=rel, abs=1e-12)
             assert (math.isnan(a.lyapunov_ratio) and math.isnan(b.lyapunov_ratio)) or (
-                b.lyapunov_ratio == pytest.approx(a.lyapunov_ratio, rel=1e-6, abs=1e-9)
+                b.lyapunov_ratio == pytest.approx(a.lyapunov_ratio, rel=rel, abs=1e-9)
             )
+    assert flips <= max(3, len(rows) // 50), f"{scenario}: {flips} instants with other iteration counts"
     rows_verdicts = core.verdicts()
     return before, after, [*rows, rows_verdicts]
 
@@ -352,13 +396,27 @@ def test_paper_run_equal_python(lib) -> None:
     assert any(r[2].status & 1 for r in rows), "the paper's run relaxes ε somewhere"
     assert not any(r[4] for r in rows) and after == 0.0  # sdp_ipm solves every instance in Python too
     assert verdicts["optimal"] == sum(r[2].solves for r in rows)
-    assert before <= TAU_BOUND["paper_fig4"], before
+    assert before <= _bound("paper_fig4", DEFAULT_POLICY, TAU_BOUND["paper_fig4"]), before
+
+
+POLICIES = getattr(importlib.import_module("fmu_controller.config"), "RELAXATION_POLICIES", ())
+
+
+@pytest.mark.skipif(not POLICIES, reason="MHHinfConfig has no relaxation policies")
+@pytest.mark.parametrize("policy", POLICIES)
+def test_relaxation_policies_equal_python(lib, policy: str) -> None:
+    """Each of S3's relaxation policies (MHHinfConfig.relaxation) on the paper's run."""
+    changes = {"relaxation": policy} if policy != "ladder" else {"relaxation": policy, "eps_step": 0.5}
+    before, after, rows = _compare(lib, "paper_fig4", **changes)
+    rows.pop()
+    assert any(r[2].status & 1 for r in rows)
+    assert max(before, after) <= _bound("paper_fig4", policy, TAU_BOUND["paper_fig4"]), (before, after)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["fault_half_torque", "fault_heavy_robot", "step_disturbance"])
 def test_fault_runs_equal_python(lib, scenario: str) -> None:
-    before, after, rows = _compare(lib, scenario)
+    before, after, rows = _compare(lib, scenario, **LEAST_R)
     verdicts = rows.pop()
     bits = {r[2].status for r in rows}
     assert any(s & 1 for s in bits) or any(s & 32 for s in bits), "relaxation or restart occurs"
@@ -374,7 +432,10 @@ def test_fault_runs_equal_python(lib, scenario: str) -> None:
 def test_reference_runs_equal_python(lib, scenario: str) -> None:
     before, after, rows = _compare(lib, scenario)
     rows.pop()
-    assert max(before, after) <= TAU_BOUND.get(scenario, 1e-8), (before, after)
+    assert max(before, after) <= _bound(scenario, DEFAULT_POLICY, TAU_BOUND.get(scenario, 1e-8)), (
+        before,
+        after,
+    )
 
 
 @pytest.mark.slow
@@ -383,10 +444,10 @@ def test_reference_built_in_c_run_same_decisions(lib) -> None:
     reference differs by round-off (NATIVE_BUILT_BOUND), the decisions not at all."""
     before, after, rows = _compare(lib, "reference_waypoints_scaled", prepared=False)
     rows.pop()
-    assert max(before, after) <= 1e-8, (before, after)
+    assert max(before, after) <= _bound("reference_waypoints_scaled", DEFAULT_POLICY, 1e-8), (before, after)
 
 
-#: Where Python hands an instance that sdp_ipm does not solve to Clarabel (measured: 28 instants
+#: Where Python hands an instance that sdp_ipm does not solve to Clarabel (policy least_r; 28 instants
 #: of fault_disturbance_2x, 55 of fault_disturbance_5x, all of them (31) with (12e) and r at its
 #: relaxed bound, sdp_ipm stopping with a numerical failure or at its iteration limit), the core
 #: takes sdp_ipm's second run or its last iterate that passes the check (mh_solve): a point as
@@ -398,7 +459,7 @@ HANDOVER_BOUND = {"fault_disturbance_2x": (1e-8, 1e-5), "fault_disturbance_5x": 
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", sorted(HANDOVER_BOUND))
 def test_runs_with_clarabel_handover_same_decisions(lib, scenario: str) -> None:
-    before, after, rows = _compare(lib, scenario)
+    before, after, rows = _compare(lib, scenario, **LEAST_R)
     verdicts = rows.pop()
     assert any(r[4] for r in rows) and verdicts["checked_iterate"] > 0
     bound_before, bound_after = HANDOVER_BOUND[scenario]
@@ -531,6 +592,8 @@ def test_sanitiser_reference_reader_never_crashes(tmp_path: Path, sanitiser) -> 
         ("check_tol", -1e-7),
         ("a3", 0.0),
         ("umax_grid", 1),
+        ("eps_step", -0.1),
+        ("ladder_steps", 0),
         ("start_time", -1.0),
     ],
 )
@@ -538,6 +601,13 @@ def test_bad_parameter_refused_by_name(lib, name: str, value: float) -> None:
     with pytest.raises(binding.NativeError, match=rf"parameter {name} must be") as err:
         _core(lib, **{name: value})
     assert err.value.code == binding.MH_BAD_PARAMETER
+
+
+def test_bad_relaxation_refused(lib) -> None:
+    with pytest.raises(
+        binding.NativeError, match="parameter relaxation must be one of least_r, joint, ladder"
+    ):
+        _core(lib, relaxation=b"steepest")
 
 
 def test_bad_weights_and_inputs_refused(lib) -> None:

@@ -52,8 +52,19 @@ THETA = ("one", "beta1", "beta2", "beta3", "beta4", "c1", "c2", "c3", "c4", "c5"
 N_THETA = len(THETA)
 #: X and Y of the check maps.
 N_X = N_VARS + 5 + 2 + 1
-Y_NAMES = ("beta1", "beta2", "beta3", "beta4", "c1", "c2", "c3", "c4", "c5", "rho",
-           *(f"A{i}{j}" for i in range(5) for j in range(5)))
+Y_NAMES = (
+    "beta1",
+    "beta2",
+    "beta3",
+    "beta4",
+    "c1",
+    "c2",
+    "c3",
+    "c4",
+    "c5",
+    "rho",
+    *(f"A{i}{j}" for i in range(5) for j in range(5)),
+)
 N_Y = len(Y_NAMES)
 CHECK_NAMES = ("12b", "Q", "31a", "12d_1", "12d_2", "12e")
 #: the four problems: index 2·with_12e + bounded in the C table
@@ -272,6 +283,24 @@ def generate() -> str:
     for name in CHECK_NAMES:
         cname = name.replace("_", "")
         out.append(f"#define LMI_CHECK_OFF_{cname} {offsets[name]}\n")
+    cfg, robot = MHHinfConfig(), RobotParameters()
+    from fmu_controller import mh_hinf
+
+    out.append(
+        "\n/* defaults: fmu_controller.config.MHHinfConfig, plant_models.parameters.RobotParameters, "
+        "fmu_controller.mh_hinf */\n"
+    )
+    for name in ("Ts", "r_c", "q1", "q2", "tau_max", "lmi_margin", "eps_margin", "check_tol"):
+        out.append(f"#define MH_DEFAULT_{name.upper()} {_fmt(getattr(cfg, name))}\n")
+    out.append(f"#define MH_DEFAULT_UMAX_GRID {cfg.umax_grid}\n")
+    out.append(f"#define MH_DEFAULT_C {{{', '.join(_fmt(c) for c in cfg.c_weights)}}}\n")
+    for name in ("m", "I", "b", "l"):
+        out.append(f"#define MH_DEFAULT_ROBOT_{name.upper()} {_fmt(getattr(robot, name))}\n")
+    out.append(f'#define MH_DEFAULT_RELAXATION "{getattr(cfg, "relaxation", "least_r")}"\n')
+    out.append(f"#define MH_DEFAULT_EPS_STEP {_fmt(getattr(cfg, 'eps_step', 0.1))}\n")
+    out.append(f"#define MH_DEFAULT_LADDER_STEPS {getattr(cfg, 'ladder_steps', 100)}\n")
+    out.append(f"#define MH_JOINT_R_BOUND {_fmt(getattr(mh_hinf, 'JOINT_R_BOUND', 1e4))}\n")
+    out.append(f"#define MH_U_MAX_FLOOR {_fmt(mh_hinf.U_MAX_FLOOR)}\n")
     out.append("\n/* entry (i, j) of Q is z[lmi_iq[5 i + j]]; Y row by row from z[15] */\n")
     out.append(_int_array("lmi_iq", [int(x) for x in _IQ.ravel()]))
     settings = astuple(ipm.IPMSettings())

@@ -82,6 +82,9 @@ class Config(ctypes.Structure):
         ("eps_margin", ctypes.c_double),
         ("check_tol", ctypes.c_double),
         ("start_time", ctypes.c_double),
+        ("relaxation", ctypes.c_char_p),
+        ("eps_step", ctypes.c_double),
+        ("ladder_steps", ctypes.c_int),
     ]
 
 
@@ -214,6 +217,10 @@ class NativeCore:
             setattr(cfg, name, float(getattr(config, name)))
         cfg.c[:] = [float(x) for x in config.c_weights]
         cfg.umax_grid = int(config.umax_grid)
+        self._relaxation = getattr(config, "relaxation", "least_r").encode()  # the policy, where it exists
+        cfg.relaxation = self._relaxation
+        cfg.eps_step = float(getattr(config, "eps_step", cfg.eps_step))
+        cfg.ladder_steps = int(getattr(config, "ladder_steps", cfg.ladder_steps))
         cfg.start_time = float(start_time)
         for name, value in overrides.items():
             setattr(cfg, name, value)

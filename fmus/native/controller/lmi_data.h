@@ -42,6 +42,27 @@ typedef struct {
 #define LMI_CHECK_OFF_12d2 241
 #define LMI_CHECK_OFF_12e 277
 
+/* defaults: fmu_controller.config.MHHinfConfig, plant_models.parameters.RobotParameters, fmu_controller.mh_hinf */
+#define MH_DEFAULT_TS 0.2
+#define MH_DEFAULT_R_C 1.0
+#define MH_DEFAULT_Q1 2.0
+#define MH_DEFAULT_Q2 1.0
+#define MH_DEFAULT_TAU_MAX 4.0
+#define MH_DEFAULT_LMI_MARGIN 1e-06
+#define MH_DEFAULT_EPS_MARGIN 0.0001
+#define MH_DEFAULT_CHECK_TOL 1e-07
+#define MH_DEFAULT_UMAX_GRID 11
+#define MH_DEFAULT_C {2.0, 2.0, 0.7, 0.5, 0.5}
+#define MH_DEFAULT_ROBOT_M 80.0
+#define MH_DEFAULT_ROBOT_I 2.0
+#define MH_DEFAULT_ROBOT_B 0.075
+#define MH_DEFAULT_ROBOT_L 0.325
+#define MH_DEFAULT_RELAXATION "joint"
+#define MH_DEFAULT_EPS_STEP 0.1
+#define MH_DEFAULT_LADDER_STEPS 100
+#define MH_JOINT_R_BOUND 10000.0
+#define MH_U_MAX_FLOOR 0.001
+
 /* entry (i, j) of Q is z[lmi_iq[5 i + j]]; Y row by row from z[15] */
 static const int lmi_iq[25] = {0, 1, 2, 3, 4, 1, 5, 6, 7, 8, 2, 6, 9, 10, 11, 3, 7, 10, 12, 13, 4, 8, 11, 13, 14};
 /* fmu_controller.ipm.IPMSettings: tol_gap_abs, tol_gap_rel, tol_feas, max_iter, step fraction, regularisation */

@@ -29,7 +29,6 @@
 #include "reference.c"
 
 #define MH_TIME_TOL 1e-9      /* plant_models.timing.TIME_TOL */
-#define MH_U_MAX_FLOOR 1e-3   /* fmu_controller.mh_hinf.U_MAX_FLOOR [N.m] */
 #define MH_STATE_SIZE 43
 #define MH_MAX_GRID 100000
 
@@ -57,8 +56,20 @@ typedef struct {
     double diss, r_max;
 } mh_data;
 
+enum { MH_LEAST_R = 0, MH_JOINT = 1, MH_LADDER = 2 };
+
+/* the policy named by text (NULL or "": the default), or −1 */
+static int mh_policy(const char *text) {
+    static const char *const names[3] = {"least_r", "joint", "ladder"};
+    if (text == NULL || text[0] == '\0') text = MH_DEFAULT_RELAXATION;
+    for (int i = 0; i < 3; i++)
+        if (!strcmp(text, names[i])) return i;
+    return -1;
+}
+
 struct mh_controller {
     mh_config cfg;
+    int policy;
     char *reference_text;
     mh_reference ref;
     double beta[4], th[LMI_N_THETA];
@@ -387,8 +398,8 @@ static int mh_solve(mh_controller *c, const mh_data *d, mh_solution *sol) {
 /* HinfLMI.solve_valid: 1 with the point that passes the check in sol, 0 if none. */
 static int mh_solve_valid(mh_controller *c, const mh_data *d, mh_solution *sol) { return mh_solve(c, d, sol); }
 
-/* MovingHorizonHinf._solve: returns 1 with the accepted point in *acc and ε, 0 without. */
-static int mh_solve_instant(mh_controller *c, mh_data *d, int least_first, mh_solution *acc, double *eps) {
+/* MovingHorizonHinf._solve_least_r: returns 1 with the accepted point in *acc and ε, 0 without. */
+static int mh_solve_least_r(mh_controller *c, mh_data *d, int least_first, mh_solution *acc, double *eps) {
     const double r_c = c->cfg.r_c;
     mh_solution least;
     int have_least = 0;
@@ -413,6 +424,41 @@ static int mh_solve_instant(mh_controller *c, mh_data *d, int least_first, mh_so
     d->has_rmax = 1;
     d->r_max = r_c * (1.0 + *eps);
     return mh_solve_valid(c, d, acc);
+}
+
+/* MovingHorizonHinf._solve_joint: (31) with ε = 0 unless least_first, then the joint optimum
+ * of q1 r + q2 γ² with r ≤ MH_JOINT_R_BOUND·r_c (inactive); ε = max(0, r/r_c − 1). */
+static int mh_solve_joint(mh_controller *c, mh_data *d, int least_first, mh_solution *acc, double *eps) {
+    const double r_c = c->cfg.r_c;
+    *eps = 0.0;
+    d->has_rmax = 1;
+    if (!least_first) {
+        d->r_max = r_c;
+        if (mh_solve_valid(c, d, acc)) return 1;
+    }
+    d->r_max = MH_JOINT_R_BOUND * r_c;
+    if (!mh_solve_valid(c, d, acc)) return 0;
+    *eps = fmax(0.0, acc->r / r_c - 1.0);
+    return 1;
+}
+
+/* MovingHorizonHinf._solve_ladder: ε = i·eps_step, i = 0 … ladder_steps, the first valid point */
+static int mh_solve_ladder(mh_controller *c, mh_data *d, mh_solution *acc, double *eps) {
+    d->has_rmax = 1;
+    for (int i = 0; i <= c->cfg.ladder_steps; i++) {
+        *eps = (double)i * c->cfg.eps_step;
+        d->r_max = c->cfg.r_c * (1.0 + *eps);
+        if (mh_solve_valid(c, d, acc)) return 1;
+    }
+    *eps = 0.0;
+    return 0;
+}
+
+/* MovingHorizonHinf._solve: the relaxation policy's decision */
+static int mh_solve_instant(mh_controller *c, mh_data *d, int least_first, mh_solution *acc, double *eps) {
+    if (c->policy == MH_JOINT) return mh_solve_joint(c, d, least_first, acc, eps);
+    if (c->policy == MH_LADDER) return mh_solve_ladder(c, d, acc, eps);
+    return mh_solve_least_r(c, d, least_first, acc, eps);
 }
 
 /* x Pᵀ… : xᵀ M x as (x @ M) @ x */
@@ -523,27 +569,30 @@ static void mh_sample(mh_controller *c, const double xi[5], const double xi_d[5]
 /* ---- the API -------------------------------------------------------------------------------- */
 
 void mh_config_default(mh_config *cfg) {
-    static const double c_default[5] = {2.0, 2.0, 0.7, 0.5, 0.5};
+    static const double c_default[5] = MH_DEFAULT_C;
     memset(cfg, 0, sizeof *cfg);
-    cfg->m = 80.0;
-    cfg->I = 2.0;
-    cfg->b = 0.075;
-    cfg->l = 0.325;
-    cfg->a1 = 2.0;
+    cfg->m = MH_DEFAULT_ROBOT_M;
+    cfg->I = MH_DEFAULT_ROBOT_I;
+    cfg->b = MH_DEFAULT_ROBOT_B;
+    cfg->l = MH_DEFAULT_ROBOT_L;
+    cfg->a1 = 2.0; /* the eight of fmus/controller.py */
     cfg->a2 = 0.5;
     cfg->a3 = 7.0;
     cfg->reference = NULL;
-    cfg->Ts = 0.2;
-    cfg->r_c = 1.0;
-    cfg->q1 = 2.0;
-    cfg->q2 = 1.0;
-    cfg->tau_max = 4.0;
+    cfg->Ts = MH_DEFAULT_TS;
+    cfg->r_c = MH_DEFAULT_R_C;
+    cfg->q1 = MH_DEFAULT_Q1;
+    cfg->q2 = MH_DEFAULT_Q2;
+    cfg->tau_max = MH_DEFAULT_TAU_MAX;
     memcpy(cfg->c, c_default, sizeof c_default);
-    cfg->umax_grid = 11;
-    cfg->lmi_margin = 1e-6;
-    cfg->eps_margin = 1e-4;
-    cfg->check_tol = 1e-7;
+    cfg->umax_grid = MH_DEFAULT_UMAX_GRID;
+    cfg->lmi_margin = MH_DEFAULT_LMI_MARGIN;
+    cfg->eps_margin = MH_DEFAULT_EPS_MARGIN;
+    cfg->check_tol = MH_DEFAULT_CHECK_TOL;
     cfg->start_time = 0.0;
+    cfg->relaxation = NULL;
+    cfg->eps_step = MH_DEFAULT_EPS_STEP;
+    cfg->ladder_steps = MH_DEFAULT_LADDER_STEPS;
 }
 
 static int mh_bad(char *msg, size_t len, const char *name, const char *expected, double value) {
@@ -567,7 +616,7 @@ int mh_config_check(const mh_config *cfg, char *msg, size_t len) {
         {"m", cfg->m}, {"I", cfg->I}, {"b", cfg->b}, {"l", cfg->l}, {"a1", cfg->a1}, {"a2", cfg->a2},
         {"a3", cfg->a3}, {"Ts", cfg->Ts}, {"r_c", cfg->r_c}, {"q1", cfg->q1}, {"q2", cfg->q2},
         {"tau_max", cfg->tau_max}, {"lmi_margin", cfg->lmi_margin}, {"eps_margin", cfg->eps_margin},
-        {"check_tol", cfg->check_tol},
+        {"check_tol", cfg->check_tol}, {"eps_step", cfg->eps_step},
     };
     for (size_t i = 0; i < sizeof pos / sizeof pos[0]; i++)
         if (!(isfinite(pos[i].v) && pos[i].v > 0)) return mh_bad(msg, len, pos[i].name, "a positive finite number", pos[i].v);
@@ -580,6 +629,13 @@ int mh_config_check(const mh_config *cfg, char *msg, size_t len) {
     if (!any) return mh_bad(msg, len, "c1..c5", "not all zero", 0.0);
     if (cfg->umax_grid < 2 || cfg->umax_grid > MH_MAX_GRID)
         return mh_bad(msg, len, "umax_grid", "an integer >= 2 (and <= 100000)", (double)cfg->umax_grid);
+    if (cfg->ladder_steps < 1 || cfg->ladder_steps > 1000000)
+        return mh_bad(msg, len, "ladder_steps", "an integer >= 1 (and <= 1000000)", (double)cfg->ladder_steps);
+    if (mh_policy(cfg->relaxation) < 0) {
+        if (msg && len)
+            snprintf(msg, len, "parameter relaxation must be one of least_r, joint, ladder, got %.40s", cfg->relaxation);
+        return MH_BAD_PARAMETER;
+    }
     if (!isfinite(cfg->start_time) || cfg->start_time < 0)
         return mh_bad(msg, len, "start_time", "a finite time >= 0", cfg->start_time);
     mh_reference ref;
@@ -599,6 +655,8 @@ int mh_create(const mh_config *cfg, mh_controller **out, char *msg, size_t len) 
     }
     c->cfg = *cfg;
     c->cfg.reference = NULL;
+    c->policy = mh_policy(cfg->relaxation);
+    c->cfg.relaxation = NULL; /* not kept: the policy is */
     if (cfg->reference) {
         size_t n = strlen(cfg->reference);
         c->reference_text = malloc(n + 1);

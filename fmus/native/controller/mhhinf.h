@@ -37,6 +37,12 @@ typedef struct {
     int umax_grid;              /* points on [t_k, t_k + Ts] for (13), >= 2 */
     double lmi_margin, eps_margin, check_tol;
     double start_time;          /* t_0 of fmi2SetupExperiment [s] */
+    /* S3's relaxation policy (MHHinfConfig.relaxation; appended, the fields above unchanged):
+     * "least_r", "joint" or "ladder" (NULL or "": MHHinfConfig's default, see lmi_data.h),
+     * the ladder's step of ε and its number of rungs after ε = 0. */
+    const char *relaxation;
+    double eps_step;
+    int ladder_steps;
 } mh_config;
 
 /* The outputs of one evaluation (fmu_controller.base.ControllerOutput). */
@@ -50,7 +56,8 @@ typedef struct {
 
 typedef struct mh_controller mh_controller;
 
-/* Defaults of every field (reference NULL, start_time 0). */
+/* Defaults of every field (reference NULL, start_time 0, relaxation NULL: the default policy);
+ * the tuning's defaults are MHHinfConfig's, generated into lmi_data.h. */
 void mh_config_default(mh_config *cfg);
 
 /* Checks every field; returns MH_OK or MH_BAD_PARAMETER with msg naming the parameter. */
