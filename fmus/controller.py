@@ -137,7 +137,21 @@ class ControllerSlave(GuardedSlave):
     def inputs(self) -> tuple[float, ...]:
         return tuple(self.values[name] for name in STATE_NAMES)
 
+    def hold_until(self) -> float | None:
+        """Until when the outputs of the last evaluation are held between communication points,
+        whatever the inputs do (the next sampling instant, where the subclass has a
+        ``sample_hold`` parameter set); None: direct feedthrough, evaluated at every
+        communication point. At the instant of the evaluation itself new inputs still replace
+        it (as without the hold), so a master that reads before it writes gets the torque of the
+        newest measurement from its next communication point on."""
+        return None
+
     def refresh(self) -> None:
+        t = self.time
+        held = None if self._output is None else self.hold_until()
+        between = held is not None and t < held and not same_instant(t, held)
+        if between and not same_instant(t, self._eval_time):
+            return  # sample and hold: this instant's outputs stand until the next
         xi = self.inputs()
         if same_instant(self._eval_time, self.time):
             if xi == self._eval_inputs:

@@ -135,12 +135,17 @@ class GuardedSlave(Fmi2Slave):
             self.tunable.add(name)
         self._add(name, start, unit, description, Fmi2Causality.parameter, variability, check)
 
-    def add_integer_parameter(self, name: str, start: int, description: str, minimum: int) -> None:
-        """A fixed Integer parameter, at least ``minimum``; its value is kept in ``values`` as a float."""
+    def add_integer_parameter(
+        self, name: str, start: int, description: str, minimum: int, maximum: int | None = None
+    ) -> None:
+        """A fixed Integer parameter, at least ``minimum`` (and at most ``maximum``); its value is
+        kept in ``values`` as a float."""
         self.values[name] = float(start)
         self.parameters.add(name)
 
         def check(value: float) -> str | None:
+            if maximum is not None and not minimum <= value <= maximum:
+                return f"must be an integer from {minimum} to {maximum}"
             return None if value >= minimum else f"must be an integer ≥ {minimum}"
 
         self.register_variable(

@@ -67,6 +67,13 @@ class MHHinfController(ControllerSlave):
         self.add_integer_parameter(
             "ladder_steps", c.ladder_steps, "rungs of the ladder policy after epsilon = 0", 1
         )
+        self.add_integer_parameter(
+            "sample_hold", 0,
+            "1: between sampling instants the outputs of the last one are held (the paper's loop at "
+            "any communication step, also where the master reads outputs before it sets inputs, as "
+            "Jacobi masters do); 0: direct feedthrough at every communication point",
+            0, maximum=1,
+        )
 
     def model_tau_max(self) -> float:
         return self.values["tau_max"]
@@ -91,6 +98,14 @@ class MHHinfController(ControllerSlave):
 
     def make_controller(self) -> MovingHorizonHinf:
         return MovingHorizonHinf(self.config(), self.reference(), self.model(), self.start_time)
+
+    def hold_until(self) -> float | None:
+        """With ``sample_hold`` = 1, the next sampling instant: the outputs are held until then."""
+        if not self.values["sample_hold"]:
+            return None
+        controller = self.controller
+        assert isinstance(controller, MovingHorizonHinf)
+        return controller.next_sample_time()
 
     def advance(self, t: float, h: float) -> str | None:
         controller = self.controller

@@ -14,6 +14,7 @@ import io
 import zipfile
 from dataclasses import replace
 from pathlib import Path
+from unittest.mock import patch
 
 import numpy as np
 import pytest
@@ -32,14 +33,12 @@ pytestmark = pytest.mark.skipif(why_unavailable() is not None, reason=why_unavai
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 SHORT = 1.0  # s, the fast tests' runs
 #: docs/import_guide.md's bounds on max |libcosim − fmpy master| of x and y over the paper's 50 s
-#: [m], every FMU at the base step 0.01 s in both (measured: without the disturbance 3.00e-3 and
-#: 3.15e-3, the issue's target being 5e-3; with it 3.47e-3 and 3.15e-3).
-SAME_STEP_BOUND = {"nodist": 5.0e-3, "dist": 4.0e-3}
-#: ... and against the fmpy master of the scenario as it is (controller step 0.2 s, the paper's
-#: zero-order hold; measured 14.7e-3 / 6.4e-3 and 22.0e-3 / 14.2e-3): the torque acting every
-#: 0.01 s instead of being held 0.2 s accounts for nearly all of it (fmpy at 0.01 s against fmpy
-#: at 0.2 s: 17.0e-3 / 7.2e-3 and 22.1e-3 / 17.2e-3).
-DEFAULT_RUN_BOUND = {"nodist": 16.0e-3, "dist": 23.0e-3}
+#: [m]: the exports as they are (every FMU at the base step 0.01 s, the controller with
+#: sample_hold = 1) against ``wmr-cosim run scenarios/paper_fig4.toml`` (controller step 0.2 s).
+#: Measured: without the disturbance 0.32e-3 (x) and 0.40e-3 (y), the issue's target being 5e-3;
+#: with it 0.38e-3 and 0.41e-3. What remains is the first base step after each sampling instant,
+#: whose torque libcosim's Jacobi order takes from the measurement one base step old.
+DEFAULT_RUN_BOUND = {"nodist": 0.5e-3, "dist": 0.5e-3}
 #: The OSP structure with the scenario's controller step (0.2 s) in libcosim's Jacobi master,
 #: against the fmpy master: at least this far apart in x [m] (measured 0.283).
 STALE_CONTROLLER_FLOOR = 0.25
@@ -57,11 +56,19 @@ def paper(stop: float | None = None, disturbed: bool = True) -> Scenario:
     return scenario if stop is None else replace(scenario, stop_time=stop)
 
 
-def fmpy_run(scenario: Scenario, fmu_dir: Path, controller_step: float) -> dict[str, np.ndarray]:
-    """The fmpy master's run of ``scenario`` with the controller at ``controller_step`` [s]."""
+def fmpy_run(
+    scenario: Scenario, fmu_dir: Path, controller_step: float, hold: bool = False
+) -> dict[str, np.ndarray]:
+    """The fmpy master's run of ``scenario`` with the controller at ``controller_step`` [s] (and
+    with ``sample_hold`` = 1 where ``hold``)."""
     scenario = replace(scenario, controller=replace(scenario.controller, step=controller_step))
     recorder = ColumnRecorder(recorded_columns(scenario))
-    run_fmu(scenario, fmu_dir, observers=(recorder,))
+    if hold:
+        held = {**controller_parameters(scenario), "sample_hold": 1}
+        with patch("cosim.system.controller_parameters", lambda _s: held):
+            run_fmu(scenario, fmu_dir, observers=(recorder,))
+    else:
+        run_fmu(scenario, fmu_dir, observers=(recorder,))
     return recorder.columns()
 
 
@@ -82,7 +89,7 @@ def jacobi_replay(scenario: Scenario, fmu_dir: Path) -> np.ndarray:
     with Slave(fmu_dir / "WMRPlant.fmu", "plant") as p, Slave(fmu_dir / "MHHinfController.fmu", "ctl") as c:
         p.initialize(values=plant_parameters(scenario, xi0))
         tuning = controller_parameters(scenario)
-        c.initialize(values={k: v for k, v in tuning.items() if isinstance(v, float)})  # Reals only
+        c.initialize(values={**{k: v for k, v in tuning.items() if isinstance(v, float)}, "sample_hold": 1})
         c.set({s: p.get(s) for s in STATE})
         p.set({"tau1": c.get("tau1"), "tau2": c.get("tau2")})
         for n in range(round(scenario.stop_time / h)):
@@ -104,10 +111,22 @@ def test_the_ssp_runs_without_a_step_of_its_own_in_libcosims_order(fmu_dir: Path
     replay = jacobi_replay(scenario, fmu_dir)
     np.testing.assert_allclose(lc["plant.x"], replay[:, 0], rtol=0, atol=1e-9)
     np.testing.assert_allclose(lc["plant.y"], replay[:, 1], rtol=0, atol=1e-9)
-    # ... which is not the fmpy master's order: after the first step, the torque is a step late.
-    fm = fmpy_run(scenario, fmu_dir, scenario.step)
+    # ... which is not the fmpy master's order: after a sampling instant, the torque is a step late.
+    fm = fmpy_run(scenario, fmu_dir, scenario.step, hold=True)
     assert abs(lc["plant.x"][0] - fm["plant.x"][1]) < 1e-9
     assert largest_gap(lc, fm)["x"] > 1e-6
+
+
+def test_with_sample_hold_the_fmpy_master_at_any_controller_step_gives_the_paper_loop(fmu_dir: Path) -> None:
+    """sample_hold = 1 holds each sampling instant's torque: the controller stepped at 0.01 s
+    gives, bitwise, the run of the controller stepped at Ts = 0.2 s; without the hold it does not."""
+    scenario = paper(SHORT)
+    paper_loop = fmpy_run(scenario, fmu_dir, 0.2)
+    held = fmpy_run(scenario, fmu_dir, scenario.step, hold=True)
+    for name in ("plant.x", "plant.y", "controller.tau1", "controller.tau2", "controller.status"):
+        np.testing.assert_array_equal(held[name], paper_loop[name], err_msg=name)
+    fed_through = fmpy_run(scenario, fmu_dir, scenario.step)
+    assert np.max(np.abs(fed_through["plant.x"] - paper_loop["plant.x"])) > 1e-6
 
 
 @pytest.mark.slow
@@ -161,10 +180,8 @@ def test_the_paper_run_in_libcosim_follows_the_fmpy_master(case: str, fmu_dir: P
         "ssp": run_libcosim(export_ssp(scenario, fmu_dir, tmp_path / "p.ssp"), scenario.stop_time, observed),
         "osp": run_libcosim(export_osp(scenario, fmu_dir, tmp_path / "osp"), scenario.stop_time, observed),
     }
-    same_step, as_is = fmpy_run(scenario, fmu_dir, scenario.step), fmpy_run(scenario, fmu_dir, 0.2)
+    as_is = fmpy_run(scenario, fmu_dir, 0.2)
     for name, lc in runs.items():
-        for var, gap in largest_gap(lc, same_step).items():
-            assert gap < SAME_STEP_BOUND[case], f"{name} {var}: {gap:.3g} m from fmpy at the same step"
         for var, gap in largest_gap(lc, as_is).items():
             assert gap < DEFAULT_RUN_BOUND[case], f"{name} {var}: {gap:.3g} m from the paper's fmpy run"
     if case == "nodist":  # the scenario's controller step in a Jacobi master: the stale torque

@@ -170,6 +170,11 @@ def scenario_parameters(
         "plant": dict(plant_parameters(scenario, xi0, plant_names)),
         "controller": dict(controller_parameters(scenario)),
     }
+    if scenario.controller.kind == "mh_hinf":
+        # every FMU steps at the base step here: the controller holds each sampling instant's
+        # torque until the next instant, so that its loop is the scenario's whatever the master's
+        # order of calls (in a Jacobi master, one base step late)
+        params["controller"]["sample_hold"] = 1
     for (instance, variable), manipulator in sorted(scenario.manipulators().items()):
         encoded = SignalSource.encode(list(manipulator.signals), list(manipulator.events))
         params[source_component(instance, variable)] = dict(encoded)

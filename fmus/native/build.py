@@ -199,7 +199,8 @@ def probe_checks(spec: NativeSpec, variables: Sequence[Variable]) -> dict[str, t
             continue
         if v.type == "Integer":
             taken = [k for k in range(-10, 1001) if not refused(v.name, k)]
-            if not taken or taken != list(range(taken[0], 1001)):
+            bounded = v.name in ADAPTER_PARAMETERS and taken  # the adapter checks its own maximum
+            if not taken or taken != list(range(taken[0], taken[-1] + 1 if bounded else 1001)):
                 raise NativeBuildError(f"{spec.twin}.{v.name}: the integers taken are not a minimum and up")
             checks[v.name] = ("FMU_CHECK_MIN_INT", taken[0]) if taken[0] > -10 else ("FMU_CHECK_NONE", 0)
             continue
@@ -295,6 +296,11 @@ def config_fields(header: Path) -> dict[str, tuple[str, int | None]]:
     return fields
 
 
+#: Parameters that the controller FMU's adapter reads itself, not the core (controller_fmu.c):
+#: sample_hold, the outputs held between sampling instants (fmus/controller.py).
+ADAPTER_PARAMETERS = frozenset({"sample_hold"})
+
+
 def config_map_header(variables: Sequence[Variable], header: Path) -> tuple[str, list[str]]:
     """fmu_config_map.h: every parameter of the FMU onto the mh_config field of its name (or
     entry j−1 of an array field for a name ending in j, c1 … c5 onto c[5]), checked against the
@@ -317,6 +323,9 @@ def config_map_header(variables: Sequence[Variable], header: Path) -> tuple[str,
               and 1 <= int(m.group(2)) <= array[1]):
             field = array
             where = f"offsetof(mh_config, {m.group(1)}) + {int(m.group(2)) - 1} * sizeof({field[0]})"
+        elif v.name in ADAPTER_PARAMETERS:
+            entries.append(f"    {{FMU_VR_{v.name}, 0, FMU_MAP_ADAPTER}}, \\")
+            continue
         else:
             unmapped.append(v.name)
             entries.append(f"    {{FMU_VR_{v.name}, 0, FMU_MAP_START_ONLY}}, \\")
