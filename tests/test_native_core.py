@@ -447,6 +447,19 @@ def test_reference_built_in_c_run_same_decisions(lib) -> None:
     assert max(before, after) <= _bound("reference_waypoints_scaled", DEFAULT_POLICY, 1e-8), (before, after)
 
 
+@pytest.mark.slow
+@pytest.mark.skipif(DEFAULT_POLICY == "least_r", reason="the default policy is least_r: the tests above")
+@pytest.mark.parametrize("scenario", ["fault_half_torque", "fault_disturbance_2x", "fault_disturbance_5x"])
+def test_fault_runs_default_policy_same_decisions(lib, scenario: str) -> None:
+    """The scenarios' own policy (MHHinfConfig's default) on the fault runs."""
+    before, after, rows = _compare(lib, scenario)
+    rows.pop()
+    assert max(before, after) <= _bound(scenario, DEFAULT_POLICY, TAU_BOUND.get(scenario, 1e-8)), (
+        before,
+        after,
+    )
+
+
 #: Where Python hands an instance that sdp_ipm does not solve to Clarabel (policy least_r; 28 instants
 #: of fault_disturbance_2x, 55 of fault_disturbance_5x, all of them (31) with (12e) and r at its
 #: relaxed bound, sdp_ipm stopping with a numerical failure or at its iteration limit), the core
