@@ -16,6 +16,7 @@ from cosim.run import ColumnRecorder
 from cosim.scenario.format import load_scenario
 from fmu_controller.base import Status
 from fmu_controller.config import RELAXATION_POLICIES, MHHinfConfig
+from fmu_controller.lmi import LMIData
 from fmu_controller.mh_hinf import JOINT_R_BOUND, MovingHorizonHinf, SampleRecord
 from tests.conftest import SCENARIOS, Run
 
@@ -249,3 +250,38 @@ def test_the_policy_is_a_scenario_key_and_an_fmu_parameter(tmp_path) -> None:
         load_scenario(bad)
     assert _check_relaxation("joint") is None
     assert _check_relaxation("Joint") == "expected one of least_r, joint, ladder, got 'Joint'"
+
+
+@pytest.mark.parametrize("r_c", [1.0, 2.0])
+@pytest.mark.parametrize("policy", ["least_r", "joint"])
+def test_least_first_is_only_a_shortcut(policy: str, r_c: float) -> None:
+    """At the paper's start (ε = 0 infeasible), with and without (12e): solving (31) at ε = 0
+    first (least_first False) reaches the same decision as the shortcut, the same ε and point,
+    with the failed ε = 0 solves in front; at r_c = 2 as well, where ε = r*(1 + m)/r_c − 1
+    (least_r) or r/r_c − 1 (joint) differs from the formula with r_c in the wrong place."""
+    from fmu_controller.linearisation import state_matrix
+    from plant_models import RobotParameters
+    from references.flat import EightReference
+
+    ctrl = MovingHorizonHinf(MHHinfConfig(relaxation=policy, eps_margin=0.05, r_c=r_c), EightReference(
+        RobotParameters()), RobotParameters())
+    xi_d, _, u_max = ctrl._interval(0.0)
+    x_e = np.array([0.0, -1.0, np.pi / 10, 0.6, 0.4])
+    A = state_matrix(xi_d)
+    for dissipation in (None, 50.0):
+        short = ctrl._solve(A, x_e, u_max, dissipation, True)
+        full = ctrl._solve(A, x_e, u_max, dissipation, False)
+        assert short[0] is not None and full[0] is not None
+        assert full[2] == pytest.approx(short[2], rel=1e-9) and short[2] > 0
+        assert full[1].r_max == pytest.approx(r_c * (1 + full[2]), rel=1e-15)
+        assert full[1].dissipation == dissipation and short[1].dissipation == dissipation
+        assert full[0].r == pytest.approx(short[0].r, rel=1e-7)
+        assert len(full[3]) > len(short[3])
+        at_zero = LMIData(A, x_e, u_max, dissipation, r_c)  # the first try, ε = 0: no valid point
+        assert not full[3][0].ok or ctrl.lmi.check_solution(at_zero, full[3][0]) != []
+        r_star = ctrl.lmi.solve(LMIData(A, x_e, u_max, dissipation, None)).r
+        if policy == "least_r":
+            assert short[2] == pytest.approx(max(0.05, r_star * 1.05 / r_c - 1), rel=1e-9)
+        else:
+            assert short[2] == pytest.approx(short[0].r / r_c - 1, rel=1e-12)
+            assert short[0].r >= r_star * (1 - 1e-7)
