@@ -85,3 +85,16 @@ def test_reset_gives_the_run_of_a_fresh_controller() -> None:
     a.reset()
     assert same(outputs(a, times), first)
     assert same(outputs(controller(), times), first)
+
+
+def test_the_state_before_the_first_instant_restores_a_fresh_controller() -> None:
+    """No solution yet (P is None): saved and restored, the controller starts as a fresh one."""
+    times = np.round(np.arange(0.0, 1.01, 0.1), 10)
+    a = controller()
+    state = json.loads(json.dumps(a.get_state()))
+    assert state["P"] is None and state["k"] == 0
+    b = controller()
+    outputs(b, times)
+    b.set_state(state)
+    assert b.P is None and b.get_state() == state
+    assert same(outputs(b, times), outputs(a, times))

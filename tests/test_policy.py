@@ -155,14 +155,19 @@ def test_least_r_policy_eps_from_the_least_feasible_r(request: pytest.FixtureReq
     prev = None
     for rec in ctrl.records:
         n = len(rec.solutions)
+        # least_first, recomputed: the first instant, the last one relaxed, or x_e outside the
+        # last ellipsoid x_eᵀ P_{k−1} x_e ≤ r_c
+        least_first = prev is None or prev.eps > 0 or float(
+            rec.x_e @ np.linalg.solve(prev.accepted.Q, rec.x_e)) > r_c
         if rec.eps > 0:
             r_star = least_r_of(rec)
             assert rec.eps == pytest.approx(max(m, r_star * (1 + m) / r_c - 1), rel=1e-12), rec.k
-            assert n == 2, rec.k  # the least r, then (31) at r_c(1 + ε)
-        else:
-            assert n in (1, 2), rec.k
-        if prev is not None and prev.eps > 0:
-            assert rec.solutions[0].r <= min(s.r for s in rec.solutions if s.ok) + 1e-12  # least r first
+            assert n == 2 and least_first, rec.k  # the least r, then (31) at r_c(1 + ε)
+        else:  # (31) at ε = 0, after the least r where it came first (measured: the method
+            # solves each of these itself, so no Clarabel re-solve adds to the count)
+            assert n == (2 if least_first else 1), rec.k
+        if least_first:
+            assert rec.solutions[0].r == pytest.approx(least_r_of(rec), rel=1e-12), rec.k  # least r first
         prev = rec
 
 
