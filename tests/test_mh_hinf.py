@@ -98,3 +98,26 @@ def test_the_state_before_the_first_instant_restores_a_fresh_controller() -> Non
     b.set_state(state)
     assert b.P is None and b.get_state() == state
     assert same(outputs(b, times), outputs(a, times))
+
+
+def test_config_bounds_are_exactly_the_documented_ones() -> None:
+    """MHHinfConfig accepts the edge of every documented range and refuses one step past it,
+    with the message that names the field (the scenario loader turns it into a key error)."""
+    MHHinfConfig(ladder_steps=1, umax_grid=2, c_weights=(0.0, 0.0, 0.0, 0.0, 0.5), eps_step=1e-9)
+    refused = [
+        ({"ladder_steps": 0}, "MHHinfConfig.ladder_steps must be an integer ≥ 1, got 0"),
+        ({"ladder_steps": True}, "MHHinfConfig.ladder_steps must be an integer ≥ 1, got True"),
+        ({"umax_grid": 1}, "MHHinfConfig.umax_grid must be an integer ≥ 2, got 1"),
+        ({"umax_grid": 2.0}, "MHHinfConfig.umax_grid must be an integer ≥ 2, got 2.0"),
+        ({"c_weights": (0.0,) * 5}, "MHHinfConfig.c_weights must be 5 non-negative numbers, not all zero"),
+        ({"c_weights": (1.0, -0.1, 1.0, 1.0, 1.0)}, "MHHinfConfig.c_weights must be 5 non-negative"),
+        ({"c_weights": (1.0, math.nan, 1.0, 1.0, 1.0)}, "MHHinfConfig.c_weights must be 5 non-negative"),
+        ({"c_weights": (1.0,) * 4}, "MHHinfConfig.c_weights must be 5 non-negative"),
+        ({"c_weights": (1.0, math.inf, 1.0, 1.0, 1.0)}, "MHHinfConfig.c_weights must be 5 non-negative"),
+        ({"Ts": 0.0}, "MHHinfConfig.Ts must be a positive finite number, got 0.0"),
+        ({"r_c": math.inf}, "MHHinfConfig.r_c must be a positive finite number, got inf"),
+    ]
+    for change, message in refused:
+        with pytest.raises(ValueError) as err:
+            MHHinfConfig(**change)
+        assert str(err.value).startswith(message), (change, str(err.value))
