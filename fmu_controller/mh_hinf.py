@@ -20,6 +20,7 @@ from fmu_controller.base import ControllerOutput, Status, same_instant
 from fmu_controller.config import MHHinfConfig
 from fmu_controller.linearisation import ErrorModel, state_matrix
 from fmu_controller.lmi import HinfLMI, LMIData, LMISolution
+from fmu_controller.lyapunov import feedback, gauss_jordan_inverse, matmul, quad
 from plant_models.parameters import RobotParameters
 from references.flat import FlatReference, wrap_angle
 
@@ -261,7 +262,7 @@ class MovingHorizonHinf:
         u_max = np.maximum(u_max, U_MAX_FLOOR)
         A = state_matrix(xi_d)
         first = self.P is None
-        v_prev = None if self.P is None else float(x_e @ self.P @ x_e)  # x_eᵀ P_{k−1} x_e
+        v_prev = None if self.P is None else quad(x_e, self.P)  # x_eᵀ P_{k−1} x_e
         dissipation = None if v_prev is None else self.p0 - self.p + v_prev  # (12e)
         # the least r first where ε = 0 is likely infeasible: the last instant needed ε > 0, or
         # x_e left the last ellipsoid x_eᵀ P_{k−1} x_e ≤ r_c (Fig. 5: the ratio exceeds 1 where
@@ -279,18 +280,18 @@ class MovingHorizonHinf:
                 first = True
                 status |= Status.RESTARTED
         if accepted is not None:
-            Q_inv = np.linalg.inv(accepted.Q)
-            self.K = accepted.Y @ Q_inv  # K_k = Y_k Q_k⁻¹
+            Q_inv = gauss_jordan_inverse(accepted.Q)  # as the native core: the same bits of P_k
+            self.K = matmul(accepted.Y, Q_inv)  # K_k = Y_k Q_k⁻¹
             if first:  # S2: P_0 = Q_0⁻¹, p_0 = x_eᵀ P_0 x_e
-                self.p0 = self.p = float(x_e @ Q_inv @ x_e)
+                self.p0 = self.p = quad(x_e, Q_inv)
             else:  # S4, eq. (14)
-                self.p = self.p - (v_prev - float(x_e @ Q_inv @ x_e))  # type: ignore[operator]
+                self.p = self.p - (v_prev - quad(x_e, Q_inv))  # type: ignore[operator]
             self.P = Q_inv
             self.gamma = math.sqrt(accepted.g)
             self.eps = eps
             if eps > 0.0:
                 status |= Status.RELAXED
-            u = self.K @ x_e + u_d
+            u = feedback(self.K, x_e, u_d)
             if np.any(np.abs(u) > self.config.tau_max):  # (32)
                 status |= Status.CHECK_FAILED
         else:
@@ -326,13 +327,13 @@ class MovingHorizonHinf:
             xi_d, u_d = self.reference.at(t)
         self.last_t = t
         x_e = tracking_error(xi, xi_d)
-        u = self.K @ x_e + u_d  # (16)
+        u = feedback(self.K, x_e, u_d)  # (16)
         status = self.sample_status
         tau_max = self.config.tau_max
         if np.any(np.abs(u) > tau_max):
             u = np.clip(u, -tau_max, tau_max)
             status |= Status.LIMITED
-        ratio = math.nan if self.P is None else float(x_e @ self.P @ x_e) / self.config.r_c
+        ratio = math.nan if self.P is None else quad(x_e, self.P) / self.config.r_c
         return ControllerOutput(
             tau=u, xi_d=xi_d, status=int(status), gamma=self.gamma, eps=self.eps,
             lyapunov_ratio=ratio, solve_time=solve_time, solves=solves, iterations=iterations,

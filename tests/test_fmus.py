@@ -29,6 +29,7 @@ from cosim.engine import build_objects, initial_state, make_controller, make_ref
 from cosim.run import ColumnRecorder
 from cosim.scenario.format import Scenario, load_scenario
 from fmu_controller.base import Controller, same_instant
+from fmu_controller.lyapunov import feedback
 from fmu_controller.mh_hinf import MovingHorizonHinf, tracking_error
 from tests.fmu_support import DISCARD, ERROR, OK, STATE, Slave, built_fmus  # noqa: F401
 
@@ -441,7 +442,7 @@ def test_lmi_solved_at_sampling_instants_only(built_fmus, paper_run):
                     assert obj.k == k_before and got["solves"] == 0, (h, n)
                     assert same_instant(t_fmu, n * h)
                     xi_d, u_d = obj.reference.at(t_fmu)
-                    u = np.clip(obj.K @ tracking_error(xi, xi_d) + u_d, -tau_max, tau_max)
+                    u = np.clip(feedback(obj.K, tracking_error(xi, xi_d), u_d), -tau_max, tau_max)  # (16)
                     assert np.array_equal([got["tau1"], got["tau2"]], u), (h, n)
                     assert got["gamma"] == rows[-1]["gamma"]
                 assert s.do_step(n * h, h) == OK

@@ -623,31 +623,21 @@ def native_loop(native_fmus, paper_run) -> dict[str, np.ndarray]:
 @pytest.mark.slow
 def test_closed_loop_of_both_native_fmus_has_the_python_engines_status_at_every_instant(native_loop):
     """The paper's run with no Python in either FMU: the same status bits at all 251 instants as
-    the Python engine, never a torque beyond tau_max, and the same run to 1e-4 N.m / 1e-5 m (see
-    the next test for the issue's 1e-6)."""
+    the Python engine, never a torque beyond tau_max (the next test: the same run, bitwise)."""
     got = native_loop["got"]
     assert len(native_loop["status"]) == 251
     assert np.array_equal(native_loop["status"], native_loop["expected_status"])
     assert np.all(np.abs(got[:, 5:]) <= native_loop["tau_max"])
-    assert np.max(np.abs(got[:, :5] - native_loop["state"])) <= 1e-5
-    assert np.max(np.abs(got[:, 5:] - native_loop["torque"])) <= 1e-3
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    "measured with the core of a1c6fd3: torques differ by up to 1.2e-4 N.m and positions by 6.0e-6 m "
-    "(largest near t = 1 s); already at t = 0, with the same measurement, the torque differs by 3.5e-7 "
-    "N.m (status 7 there, a relaxed instant), the FMU's torque equals the core's through "
-    "fmus/native/controller/binding.py to the bit, so the difference starts in the core's solution of (31) "
-    "at the first instant (not in the adapter, nor in the robot, bitwise equal) and grows through the "
-    "loop (issue 16, item 4). With the relaxation work on fmu_controller/mh_hinf.py and config.py (not "
-    "committed at 20:25 UTC) the same loop measured 3.8e-9 N.m and 8.9e-10 m: once it lands this test "
-    "passes, strict xfail turns it red, and this marker is to go"))
-def test_closed_loop_of_both_native_fmus_equals_the_python_engine_to_1e6(native_loop):
+def test_closed_loop_of_both_native_fmus_equals_the_python_engine_bitwise(native_loop):
+    """The issue asks for 1e-6 N.m and 1e-6 m; the native core and MovingHorizonHinf take the same
+    operations where the LMI's solution is sensitive (fmu_controller/lyapunov.py), the robot is
+    RK4 in the same order, so the run is the same to the bit (measured: 0 and 0)."""
     got = native_loop["got"]
-    d_state = np.max(np.abs(got[:, :5] - native_loop["state"]))
-    d_tau = np.max(np.abs(got[:, 5:] - native_loop["torque"]))
-    assert d_state <= 1e-6 and d_tau <= 1e-6, (d_state, d_tau)
+    np.testing.assert_array_equal(got[:, :5], native_loop["state"])
+    np.testing.assert_array_equal(got[:, 5:], native_loop["torque"])
 
 
 # -- outside Python ------------------------------------------------------------------------------------

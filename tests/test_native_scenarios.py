@@ -4,7 +4,12 @@ the fmpy master (issue 16, item 4), and the scenario key and CLI option that cho
 The two runs differ only in the FMUs: WMRPlantNative and MHHinfControllerNative (C, no Python
 inside) against WMRPlant and MHHinfController (pythonfmu, the Python controller). They must give
 the same status at every row (so at every sampling instant), and the same torques and positions
-to within :data:`TORQUE_TOL` and :data:`POSITION_TOL` over the whole run.
+bitwise where C evaluates the reference in closed form (the eight, the circle), and to within
+:data:`TORQUE_TOL` and :data:`POSITION_TOL` where C builds the reference's spline itself
+(polyline, waypoints, time-scaled: the spline's coefficients differ from Python's by up to
+1.2e-12, fmus/native/controller/README.md). Measured on every shipped scenario: 0 and 0 for the
+eight and the circle; at most 4.8e-10 N·m and 1.9e-11 m for the splines. The issue's bound is
+1e-6 for both.
 """
 # ruff: noqa: F811 - the fixture built_fmus is imported from tests.fmu_support and used as a parameter
 
@@ -26,9 +31,12 @@ from cosim.system import controller_fmu, fmus_needed, plant_fmu
 from tests.conftest import SCENARIOS
 from tests.fmu_support import built_fmus  # noqa: F401 - the session fixture
 
-#: |τ_native − τ_pythonfmu| [N·m] and |(x, y)_native − (x, y)_pythonfmu| [m] allowed over a run.
-TORQUE_TOL = 1e-6
-POSITION_TOL = 1e-6
+#: |τ_native − τ_pythonfmu| [N·m] and |(x, y)_native − (x, y)_pythonfmu| [m] allowed over a run
+#: whose reference C builds as a spline (measured at most 4.8e-10 and 1.9e-11).
+TORQUE_TOL = 1e-9
+POSITION_TOL = 1e-10
+#: The reference kinds C evaluates in closed form: there the runs are the same to the bit.
+CLOSED_FORM = ("eight", "circle")
 
 MH_HINF = sorted(p for p in SCENARIOS.glob("*.toml") if load_scenario(p).controller.kind == "mh_hinf")
 
@@ -72,7 +80,9 @@ def test_native_fmus_equal_the_pythonfmu_fmus(
     run_scenario(native, tmp_path / "c", "fmu", fmu_dir, False)
     py, c = read_results(tmp_path / "py"), read_results(tmp_path / "c")
     assert np.array_equal(py["controller.status"], c["controller.status"])
-    for name in ("controller.tau1", "controller.tau2"):
-        assert np.max(np.abs(py[name] - c[name])) <= TORQUE_TOL, name
-    for name in ("plant.x", "plant.y"):
-        assert np.max(np.abs(py[name] - c[name])) <= POSITION_TOL, name
+    definition = scenario.reference.definition or scenario.reference.plain()
+    exact = definition["kind"] in CLOSED_FORM and "time_scale" not in definition
+    for name, tol in (("controller.tau1", TORQUE_TOL), ("controller.tau2", TORQUE_TOL),
+                      ("plant.x", POSITION_TOL), ("plant.y", POSITION_TOL)):
+        gap = float(np.max(np.abs(py[name] - c[name])))
+        assert gap == 0.0 if exact else gap <= tol, f"{name}: {gap:.3g}"
