@@ -115,6 +115,7 @@ from {package}.{module} import {name} as _Model  # noqa: E402
 
 _NAMESPACE_REFS = []
 _START = {starts!r}  # parameter start values of this build (build_one's starts)
+_TEXTS = {texts!r}  # ... of its String parameters
 
 
 class {name}(_Model):
@@ -122,6 +123,7 @@ class {name}(_Model):
         _NAMESPACE_REFS.append(globals())  # see ENTRY_POINT in cosim/fmu_build.py
         super().__init__(**kwargs)
         self.values.update(_START)
+        self.texts.update(_TEXTS)
 '''
 
 
@@ -288,7 +290,7 @@ def finish_model_description(xml: bytes, units: dict[str, str], declared: Mappin
 
 
 def build_one(
-    spec: FMUSpec, out_dir: Path, package: str, starts: Mapping[str, float] | None = None
+    spec: FMUSpec, out_dir: Path, package: str, starts: Mapping[str, float | str] | None = None
 ) -> Path:
     """Build, finish and validate one FMU; returns its path.
 
@@ -307,10 +309,11 @@ def build_one(
         vendor(stage, package)
         (stage / "requirements.txt").write_text("\n".join(spec.requirements) + "\n")
         script = stage / f"{spec.name}.py"
-        starts = {name: float(value) for name, value in (starts or {}).items()}
-        script.write_text(
-            ENTRY_POINT.format(package=package, module=spec.module, name=spec.name, starts=starts)
-        )
+        texts = {name: value for name, value in (starts or {}).items() if isinstance(value, str)}
+        starts = {name: float(value) for name, value in (starts or {}).items() if name not in texts}
+        script.write_text(ENTRY_POINT.format(
+            package=package, module=spec.module, name=spec.name, starts=starts, texts=texts
+        ))
         raw = stage / "raw"
         raw.mkdir()
         try:
@@ -323,7 +326,7 @@ def build_one(
             units = probe.units
             declared = {name: (depends, probe.initial_dependencies.get(name))
                         for name, depends in probe.dependencies.items()}
-            unknown = sorted(set(starts) - probe.parameters)
+            unknown = sorted((set(starts) | set(texts)) - probe.parameters)
             if unknown:
                 raise ValueError(f"no parameters {', '.join(unknown)} to give start values to")
         except Exception as exc:

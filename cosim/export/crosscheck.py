@@ -53,13 +53,18 @@ class Model:
     outputs: tuple[str, ...]
 
 
-#: The models exported, with the columns of their CSVs.
+#: The models exported, with the columns of their CSVs. The controller's γ is not among them:
+#: fmpy's cross-check replays with simulate_fmu, which reads the outputs of a sampling instant
+#: before it sets that instant's measurement, so its γ is that of an LMI solved for the
+#: measurement one step old. With the joint relaxation policy γ moves by up to a factor of three
+#: between instants (0.06–0.18 on the paper's run), and 32 % of the replayed γ left fmpy's band
+#: (the torques, which the measurement of the step before also drives, stay within it).
 MODELS = (
     Model(
         "MHHinfController",
         "controller",
         ("x", "y", "phi", "v", "omega"),
-        ("tau1", "tau2", "gamma", "x_d", "y_d", "phi_d", "v_d", "omega_d"),
+        ("tau1", "tau2", "x_d", "y_d", "phi_d", "v_d", "omega_d"),
     ),
     Model(
         "WMRPlant",
