@@ -56,10 +56,11 @@ from tests.fmu_support import built_fmus  # noqa: F401 - the session fixture
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 STOP = 10.0  # s, the SSD tests' runs
 STEP = 0.01  # s, Ecos' one step for plant and controller
-#: Max |Ecos − fmpy| of the plant's x and y [m] over the paper's 50 s (measured 3.47e-3, 3.15e-3).
-BOUND = {"x": 4.0e-3, "y": 4.0e-3}
-#: ... [m] against the paper's run as it is (controller step 0.2 s; measured 22.03e-3, 14.22e-3).
-AS_IS_BOUND = {"x": 23.0e-3, "y": 15.0e-3}
+#: Max |Ecos − fmpy master| of the plant's x and y [m] over the paper's 50 s, the SSP as exported
+#: (every FMU at 0.01 s, the controller's sample_hold set) against the paper's run as it is
+#: (controller step 0.2 s). Measured 0.38e-3 and 0.41e-3 (0.32e-3 and 0.40e-3 without the
+#: disturbance), as libcosim: both are Jacobi masters, one base step late after each instant.
+AS_IS_BOUND = {"x": 0.5e-3, "y": 0.5e-3}
 #: Ecos prints 6 decimals: |Ecos − fmpy| of a value both compute alike is at most 5e-7.
 PRINTED = 5.0e-7
 
@@ -364,7 +365,7 @@ def test_paper_scenario_in_ecos_follows_the_fmpy_master(fmu_dir: Path, tmp_path:
     logged = {"plant": ["x", "y", "w1", "w2"]}  # Ecos cannot write the sources' JSON into its CSV
     csv = run_ecos(archive, stop, STEP, tmp_path / "ecos", parameter_set=PARAMETER_SET, logged=logged)
     ecos = read_ecos_csv(csv)
-    fmpy = fmpy_run(replace(scenario, controller=replace(scenario.controller, step=STEP)), fmu_dir)
+    fmpy = fmpy_run(scenario, fmu_dir)  # the paper's run: the controller at its 0.2 s
 
     n = round(stop / STEP) + 1
     assert len(ecos["time"]) == len(fmpy["time"]) == n
@@ -374,16 +375,12 @@ def test_paper_scenario_in_ecos_follows_the_fmpy_master(fmu_dir: Path, tmp_path:
         amplitude = {"w1": 32.04, "w2": 18.50}[var]
         assert np.max(np.abs(b)) > 0.99 * amplitude  # the disturbance acts, 15 s ≤ t ≤ 20 s
         np.testing.assert_allclose(a, b, rtol=0, atol=PRINTED * (1 + 1e-9), err_msg=var)
-    as_is = fmpy_run(scenario, fmu_dir)  # the paper's run: the controller at its 0.2 s
-    for var, bound in BOUND.items():
+    for var, bound in AS_IS_BOUND.items():
         a, b = np.asarray(ecos[f"plant::{var}"], dtype=float), fmpy[f"plant.{var}"]
         # Same ξ(0) (the parameter set applied) and the same first step, before the delay tells.
         np.testing.assert_allclose(a[:2], b[:2], atol=1.5e-6, err_msg=var)
-        difference = np.max(np.abs(a - b))
-        assert difference < bound, f"{var}: max |Ecos - fmpy| = {difference:.3g} m"
-        # docs/import_guide.md's table: 22.0 mm / 14.2 mm from the paper's own run
-        apart = np.max(np.abs(a - as_is[f"plant.{var}"]))
-        assert apart < AS_IS_BOUND[var], f"{var}: max |Ecos - paper run| = {apart:.3g} m"
+        difference = np.max(np.abs(a - b))  # docs/import_guide.md's table
+        assert difference < bound, f"{var}: max |Ecos - paper run| = {difference:.3g} m"
 
 
 def test_export_osp_command_writes_a_structure_or_refuses_in_one_line(

@@ -353,6 +353,7 @@ def run_ecos(
     pin_at_exit: Sequence[str] = PIN_AT_EXIT,
     keep_scratch: bool = False,
     logged: Mapping[str, Sequence[str]] | None = None,
+    python: bool = True,
 ) -> Path:
     """Simulate an .fmu, an .ssp archive or an unpacked SSP directory with the ecos CLI.
 
@@ -360,6 +361,9 @@ def run_ecos(
         Applied in initialization mode via an SSP parameter set (works for inputs and parameters).
     parameter_set: name of a parameter set already defined in the SSP (merged with start_values).
     logged: {component: [variable, ...]} to write to the CSV (default: every variable).
+    python: give Ecos the environment a pythonfmu FMU needs (libpython preloaded, the
+        interpreter, the exit hook); False: only PATH (for unzip) and TMPDIR, nothing of Python,
+        as for the native FMUs.
     Returns the path of the CSV (out_dir/<stem>.csv).  Raises EcosError on a non-zero exit, on a
     signal (ecos segfaults on many FMU errors), or when the FMU logged one of `fail_on`.
     """
@@ -395,8 +399,11 @@ def run_ecos(
             raise ValueError("parameter_set only makes sense for an SSP")
 
         binary = find_ecos_binary()
-        hook = _write_exit_hook(scratch / "pyhook", pin_at_exit) if pin_at_exit else None
-        env = ecos_env(tmpdir, hook_dir=hook)
+        if python:
+            hook = _write_exit_hook(scratch / "pyhook", pin_at_exit) if pin_at_exit else None
+            env = ecos_env(tmpdir, hook_dir=hook)
+        else:  # no variable of Python's: what a host without Python gives
+            env = {"PATH": os.environ.get("PATH", os.defpath), "TMPDIR": str(tmpdir)}
         if shutil.which("unzip", path=env["PATH"]) is None:
             raise EcosError(
                 "ecos extracts FMUs with the external `unzip` command; install it (apt-get install unzip)"
