@@ -121,3 +121,45 @@ def test_config_bounds_are_exactly_the_documented_ones() -> None:
         with pytest.raises(ValueError) as err:
             MHHinfConfig(**change)
         assert str(err.value).startswith(message), (change, str(err.value))
+
+
+def test_a_reference_that_leaves_no_room_is_flagged() -> None:
+    """u_jk,max of (13) below U_MAX_FLOOR: status bit 4 (check failed) with no tracking error,
+    where (32) itself holds; with twice the floor of room the bit is not set."""
+    from fmu_controller.base import Status
+    from fmu_controller.mh_hinf import U_MAX_FLOOR
+
+    probe = controller()
+    peak = np.abs(probe.reference.sample(np.linspace(0.0, 0.2, 11)).u_d).max()
+    for room, flagged in ((0.5 * U_MAX_FLOOR, True), (2.0 * U_MAX_FLOOR, False)):
+        ctrl = controller(tau_max=peak + room)
+        xi_d, _ = ctrl.reference.at(0.0)
+        out = ctrl.evaluate(0.0, xi_d)  # on the reference: K x_e = 0, (32) holds
+        assert bool(out.status & Status.CHECK_FAILED) == flagged, room  # (so little room that
+        # (31) may have no solution at all: bit 8 then, as measured at 0.5 mN·m)
+
+
+def test_no_solution_at_the_first_instant_keeps_k_zero(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every solve fails at t = 0: status bit 8, the gain K = 0 (2×5, so u = u_d), γ NaN and
+    ε 0 as after reset; the next instant solves as S2 (P_0 from it)."""
+    from fmu_controller.base import Status
+    from fmu_controller.lmi import HinfLMI, LMISolution
+
+    real = HinfLMI.solve
+    failing = [True]
+
+    def solve(self, data, native=True):
+        if failing[0]:
+            return LMISolution("infeasible", None, None, math.nan, math.nan, 0, 0.0, "forced")
+        return real(self, data, native)
+
+    monkeypatch.setattr(HinfLMI, "solve", solve)
+    ctrl = controller()
+    xi_d, u_d = ctrl.reference.at(0.0)
+    out = ctrl.evaluate(0.0, xi_d + OFFSET)
+    assert out.status & Status.SOLVER_FAILED and ctrl.P is None
+    assert np.array_equal(out.tau, np.clip(u_d, -4.0, 4.0)) and math.isnan(out.gamma) and out.eps == 0.0
+    failing[0] = False
+    out = ctrl.evaluate(0.2, measurement(ctrl, 0.2))
+    assert ctrl.P is not None and not out.status & Status.SOLVER_FAILED
+    assert ctrl.p0 == ctrl.p == pytest.approx(float(ctrl.records[-1].x_e @ ctrl.P @ ctrl.records[-1].x_e))

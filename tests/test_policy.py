@@ -16,7 +16,7 @@ from cosim.run import ColumnRecorder
 from cosim.scenario.format import load_scenario
 from fmu_controller.base import Status
 from fmu_controller.config import RELAXATION_POLICIES, MHHinfConfig
-from fmu_controller.lmi import LMIData
+from fmu_controller.lmi import LMIData, LMISolution
 from fmu_controller.mh_hinf import JOINT_R_BOUND, MovingHorizonHinf, SampleRecord
 from tests.conftest import SCENARIOS, Run
 
@@ -281,7 +281,7 @@ def test_least_first_is_only_a_shortcut(policy: str, r_c: float) -> None:
         assert full[1].r_max == pytest.approx(r_c * (1 + full[2]), rel=1e-15)
         assert full[1].dissipation == dissipation and short[1].dissipation == dissipation
         assert full[0].r == pytest.approx(short[0].r, rel=1e-7)
-        assert len(full[3]) > len(short[3])
+        assert len(full[3]) > len(short[3]) and all(isinstance(x, LMISolution) for x in full[3])
         at_zero = LMIData(A, x_e, u_max, dissipation, r_c)  # the first try, ε = 0: no valid point
         assert not full[3][0].ok or ctrl.lmi.check_solution(at_zero, full[3][0]) != []
         r_star = ctrl.lmi.solve(LMIData(A, x_e, u_max, dissipation, None)).r
