@@ -402,6 +402,7 @@ def test_paper_run_equal_python(lib) -> None:
 POLICIES = getattr(importlib.import_module("fmu_controller.config"), "RELAXATION_POLICIES", ())
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not POLICIES, reason="MHHinfConfig has no relaxation policies")
 @pytest.mark.parametrize("policy", POLICIES)
 def test_relaxation_policies_equal_python(lib, policy: str) -> None:

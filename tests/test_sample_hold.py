@@ -16,6 +16,8 @@ from cosim.master.slave import FMIError
 from tests.fmu_support import OK, Slave, built_fmus  # noqa: F401
 from tests.test_fmus import measurement
 
+pytestmark = pytest.mark.slow  # the native FMU is compiled first (6 s)
+
 H = 0.05  # s, the master's step: four per sampling interval Ts = 0.2 s
 NAMES = ("MHHinfController", "MHHinfControllerNative")
 
