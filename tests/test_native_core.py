@@ -43,25 +43,20 @@ REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = REPO / "scenarios"
 
 #: Measured bounds of |τ_C − τ_Python| [N·m] over the whole run (the closed loop is Python's, the
-#: core fed the same measurements), with the relaxation policy "least_r" (the controller before
-#: MHHinfConfig.relaxation existed) or "ladder". The conic data are bitwise Python's, and so
-#: are sdp_ipm's iterations; what differs is P_k = Q_k⁻¹ (Gauss–Jordan here, LAPACK in Python)
-#: in its last bits, through (12e) and x_eᵀ P x_e at the next instant, and K = Y Q⁻¹:
-#: ≤ 1.5e-8 measured on these runs.
+#: core fed the same measurements) before any instant that Python hands to Clarabel, under each
+#: policy: 0. The conic data are bitwise Python's, so are sdp_ipm's runs, and P_k = Q_k⁻¹,
+#: K = Y Q⁻¹, x_eᵀ P x_e and (16) are the same operations on both sides
+#: (fmu_controller/lyapunov.py). (Before that module, Python's LAPACK inverse and BLAS sums gave
+#: up to 1.5e-8 N·m under least_r, and under joint one iteration more or fewer at 2 instants of
+#: the paper's run: 7.8e-6 N·m, 1.2e-4 on fault_disturbance_5x.)
 TAU_BOUND = {
-    "paper_fig4": 1e-8,
-    "fault_half_torque": 1e-8,
-    "fault_heavy_robot": 1e-7,
-    "step_disturbance": 1e-8,
+    "paper_fig4": 0.0,
+    "fault_half_torque": 0.0,
+    "fault_heavy_robot": 0.0,
+    "step_disturbance": 0.0,
 }
-#: With the policy "joint" (the joint optimum, r free) the same last-bit differences of P_k
-#: decide, at a few instants, whether sdp_ipm's stopping test passes one iteration earlier:
-#: then both points meet its tolerances (1e-9) but differ by an iteration's progress. Measured:
-#: 2 instants of the paper's run with 20 vs 21 iterations, |Δτ| 7.8e-6 N·m (also on
-#: fault_half_torque and fault_disturbance_2x), 1.2e-4 on fault_disturbance_5x, ≤ 2.5e-8 on the
-#: others; γ within 1.3e-5 relative.
-JOINT_TAU_BOUND = {"fault_disturbance_5x": 2e-4}
-JOINT_DEFAULT_BOUND = 1e-5
+JOINT_TAU_BOUND: dict[str, float] = {}
+JOINT_DEFAULT_BOUND = 0.0
 #: the policy of the scenarios' controllers ("least_r" where MHHinfConfig has no policies)
 DEFAULT_POLICY = getattr(MHHinfConfig(), "relaxation", "least_r")
 #: pin the policy under which a test's counts were measured, where policies exist
@@ -69,9 +64,9 @@ LEAST_R = {"relaxation": "least_r"} if hasattr(MHHinfConfig(), "relaxation") els
 
 
 #: With "ladder" (ε = eps_step, 2 eps_step, …; 0.5 here) the rungs below the first feasible one
-#: are certified infeasible by both (Clarabel in Python); the torques then drift by round-off as
-#: with least_r, but over longer relaxed stretches: 7.2e-8 N·m measured on the paper's run.
-LADDER_BOUND = 1e-7
+#: are certified infeasible by both (Clarabel in Python): the same bits too (7.2e-8 N·m before
+#: fmu_controller/lyapunov.py).
+LADDER_BOUND = 0.0
 
 
 def _bound(scenario: str, policy: str, least_r_bound: float) -> float:
@@ -369,7 +364,7 @@ def _compare(lib, scenario: str, prepared: bool = True, **changes) -> tuple[floa
             # the same interior-point runs (the conic data are bitwise Python's); with "joint", at
             # a few instants one iteration more or fewer (JOINT_TAU_BOUND)
             flips += a.iterations != b.iterations
-            assert abs(a.iterations - b.iterations) <= (1 if policy == "joint" else 0), (
+            assert a.iterations == b.iterations, (
                 f"{scenario} t = {t:g}: iterations {a.iterations} vs {b.iterations}"
             )
             if np.isfinite(a.gamma):
@@ -445,7 +440,8 @@ def test_reference_built_in_c_run_same_decisions(lib) -> None:
     reference differs by round-off (NATIVE_BUILT_BOUND), the decisions not at all."""
     before, after, rows = _compare(lib, "reference_waypoints_scaled", prepared=False)
     rows.pop()
-    assert max(before, after) <= _bound("reference_waypoints_scaled", DEFAULT_POLICY, 1e-8), (before, after)
+    # the spline's coefficients differ from Python's by round-off (<= 1.2e-12): measured 6.0e-10 N.m
+    assert max(before, after) <= 1e-9, (before, after)
 
 
 @pytest.mark.slow
