@@ -349,26 +349,21 @@ def test_parameters_map_onto_mh_config_by_name(tmp_path):
         native.config_map_header([var("grid")], header)  # a Real onto an int field
 
 
-def test_a_parameter_the_core_lacks_takes_its_start_value_only(native_fmus):
+def test_the_core_takes_every_parameter_of_its_twin(native_fmus):
+    """No parameter of MHHinfController is mapped "start value only": the native FMU takes every
+    value its twin takes (relaxation, eps_step, ladder_steps included), and sample_hold is the
+    adapter's own. (The start-only mapping itself: the test above.)"""
     unzipped = extracted(native_fmus[CONTROLLER])
     generated = (unzipped / "sources" / "fmu_config_map.h").read_text()
-    only = re.findall(r"FMU_VR_(\w+), 0, FMU_MAP_START_ONLY", generated)
-    if not only:
-        pytest.skip("the core takes every parameter of the twin")
-    with Slave(native_fmus[CONTROLLER], "only") as s:
+    assert re.findall(r"FMU_VR_(\w+), 0, FMU_MAP_START_ONLY", generated) == []
+    assert re.findall(r"FMU_VR_(\w+), 0, FMU_MAP_ADAPTER", generated) == ["sample_hold"]
+    with Slave(native_fmus[CONTROLLER], "every") as s:
         s.fmu.setupExperiment(startTime=0.0)
         s.fmu.enterInitializationMode()
-        for name in only:
-            v = s.variables[name]
-            if v.type == "String":
-                assert status_of(s.fmu.setString, [v.valueReference], [v.start or ""]) == OK
-                assert status_of(s.fmu.setString, [v.valueReference], [(v.start or "") + "x"]) == ERROR
-            else:
-                setter = s.fmu.setInteger if v.type == "Integer" else s.fmu.setReal
-                start = int(v.start) if v.type == "Integer" else float(v.start)
-                assert status_of(setter, [v.valueReference], [start]) == OK
-                assert status_of(setter, [v.valueReference], [start + 1]) == ERROR
-            assert any(names_variable(m, name) for m in s.logged(ERROR))
+        relaxation = s.variables["relaxation"].valueReference
+        assert status_of(s.fmu.setString, [relaxation], ["ladder"]) == OK
+        assert status_of(s.fmu.setString, [relaxation], ["steepest"]) == ERROR
+        assert any(names_variable(m, "relaxation") for m in s.logged(ERROR))
 
 
 def test_wrong_guid_and_garbled_states_are_refused(native_fmus):
