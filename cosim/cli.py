@@ -10,7 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-from cosim.scenario.format import Scenario, ScenarioError, load_scenario
+from cosim.scenario.format import FMU_KINDS, Scenario, ScenarioError, load_scenario
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 DEFAULT_FMU_DIR = Path("build") / "fmus"
@@ -49,10 +49,8 @@ def _out_dirs(names: list[str], out: Path | None) -> list[Path]:
 
 def fmu_kinds(text: str) -> tuple[str, ...]:
     """``--fmus``: one kind of FMU or several, comma-separated (pythonfmu, native)."""
-    from cosim.scenario.format import FMU_KINDS
-
     kinds = tuple(k.strip() for k in text.split(","))
-    if not kinds or any(k not in FMU_KINDS for k in kinds) or len(set(kinds)) != len(kinds):
+    if any(k not in FMU_KINDS for k in kinds) or len(set(kinds)) != len(kinds):
         expected = f"{' or '.join(FMU_KINDS)}, or both comma-separated"
         raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}")
     return kinds

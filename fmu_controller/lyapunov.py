@@ -49,16 +49,11 @@ def gauss_jordan_inverse(Q: np.ndarray) -> np.ndarray:
 
 def matmul(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """A (m, n) times B (n, p), each entry the sum over k = 0 … n−1 in that order (K = Y Q⁻¹)."""
-    m, n = A.shape
-    p = B.shape[1]
-    out = np.empty((m, p))
-    for i in range(m):
-        for j in range(p):
-            s = 0.0
-            for k in range(n):
-                s += float(A[i, k]) * float(B[k, j])
-            out[i, j] = s
-    return out
+    n = A.shape[1]
+    return np.array([
+        [sum_in_order(float(A[i, k]) * float(B[k, j]) for k in range(n)) for j in range(B.shape[1])]
+        for i in range(A.shape[0])
+    ])
 
 
 def quad(x: np.ndarray, M: np.ndarray) -> float:

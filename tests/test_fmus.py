@@ -457,26 +457,33 @@ def test_lmi_solved_at_sampling_instants_only(built_fmus, paper_run):
 
 def test_step_over_sampling_instant_discarded(built_fmus):
     with open_controller(built_fmus, "MHHinfController", paper()) as s:
-        s.set(measurement(0))
-        tau = s.get_many(["tau1", "tau2"])
-        state = s.fmu.getFMUstate()
-        try:
-            assert s.do_step(0.0, 0.3) == DISCARD
-            assert any("sampling instant" in m for m in s.logged(DISCARD))
-            assert s.get_many(["tau1", "tau2"]) == tau
-            s.fmu.setFMUstate(state)  # as FMI 2.0 has it: back to before the step, then a shorter one
-            assert s.do_step(0.0, 0.2) == OK
-            assert s.do_step(0.2, 0.15) == OK
-        finally:
-            s.fmu.freeFMUstate(state)
-        state = s.fmu.getFMUstate()
-        try:
-            assert s.do_step(0.35, 0.1) == DISCARD  # would pass over 0.4
-            s.fmu.setFMUstate(state)
-            assert s.do_step(0.35, 0.05) == OK
-        finally:
-            s.fmu.freeFMUstate(state)
-        assert all(math.isfinite(v) for v in tau)
+        check_a_step_over_an_instant_is_discarded(s)
+
+
+def check_a_step_over_an_instant_is_discarded(s: Slave) -> None:
+    """On a controller instance just initialised (Ts = 0.2 s): a step over an instant is
+    discarded, saying why, with the outputs unchanged; back to the state before it, shorter
+    steps go on (tests/test_native_fmus.py runs the same on the native FMU)."""
+    s.set(measurement(0))
+    tau = s.get_many(["tau1", "tau2"])
+    state = s.fmu.getFMUstate()
+    try:
+        assert s.do_step(0.0, 0.3) == DISCARD
+        assert any("sampling instant" in m for m in s.logged(DISCARD))
+        assert s.get_many(["tau1", "tau2"]) == tau
+        s.fmu.setFMUstate(state)  # as FMI 2.0 has it: back to before the step, then a shorter one
+        assert s.do_step(0.0, 0.2) == OK
+        assert s.do_step(0.2, 0.15) == OK
+    finally:
+        s.fmu.freeFMUstate(state)
+    state = s.fmu.getFMUstate()
+    try:
+        assert s.do_step(0.35, 0.1) == DISCARD  # would pass over 0.4
+        s.fmu.setFMUstate(state)
+        assert s.do_step(0.35, 0.05) == OK
+    finally:
+        s.fmu.freeFMUstate(state)
+    assert all(math.isfinite(v) for v in tau)
 
 
 def test_controller_starts_at_a_start_time_other_than_zero(built_fmus):

@@ -42,6 +42,7 @@ from plant_models.robot import Robot
 from tests.fmu_support import DISCARD, ERROR, OK, STATE, Slave, built_fmus, extracted  # noqa: F401
 from tests.test_fmus import (
     DRIVERS,
+    check_a_step_over_an_instant_is_discarded,
     controller_parameters,
     measurement,
     names_variable,
@@ -387,25 +388,7 @@ def test_wrong_guid_and_garbled_states_are_refused(native_fmus):
 
 def test_a_step_over_a_sampling_instant_is_discarded(native_fmus):
     with open_native(native_fmus, CONTROLLER) as s:
-        s.set(measurement(0))
-        tau = s.get_many(["tau1", "tau2"])
-        state = s.fmu.getFMUstate()
-        try:
-            assert s.do_step(0.0, 0.3) == DISCARD
-            assert any("sampling instant" in m for m in s.logged(DISCARD))
-            assert s.get_many(["tau1", "tau2"]) == tau
-            s.fmu.setFMUstate(state)
-            assert s.do_step(0.0, 0.2) == OK
-            assert s.do_step(0.2, 0.15) == OK
-        finally:
-            s.fmu.freeFMUstate(state)
-        state = s.fmu.getFMUstate()
-        try:
-            assert s.do_step(0.35, 0.1) == DISCARD  # would pass over 0.4
-            s.fmu.setFMUstate(state)
-            assert s.do_step(0.35, 0.05) == OK
-        finally:
-            s.fmu.freeFMUstate(state)
+        check_a_step_over_an_instant_is_discarded(s)
 
 
 @pytest.mark.parametrize("name", [PLANT, CONTROLLER])

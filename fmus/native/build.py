@@ -1,8 +1,7 @@
 """Build the native FMI 2.0 co-simulation FMUs: C99, libc and libm only, no Python inside.
 
-    python -m fmus.native.build --twins build/fmus [--out build/fmus] [--clean] [NAME ...]
-
-NAME is any of :data:`NATIVE` (default: all). Each native FMU has a pythonfmu twin whose
+Called by ``python build_fmu.py [NAME ...]`` (:mod:`cosim.fmu_build`), where NAME may be any of
+:data:`NATIVE`; the twins are built first where missing or stale. Each native FMU has a pythonfmu twin whose
 variables it takes over unchanged: :func:`build_native` reads the twin's finished
 ``modelDescription.xml`` (built by ``cosim.fmu_build``) and
 
@@ -30,7 +29,6 @@ compiler changed (``clean``: always).
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import importlib
 import math
@@ -585,30 +583,3 @@ def build(names: Sequence[str], twins: dict[str, Path], out_dir: Path, clean: bo
             log(f"{name}: built {target} ({target.stat().st_size / 1e3:.0f} kB)")
         paths.append(target)
     return paths
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description="Build the native FMI 2.0 co-simulation FMUs.")
-    parser.add_argument("names", nargs="*", metavar="NAME", help=f"any of {', '.join(NATIVE)} (default: all)")
-    parser.add_argument("--twins", type=Path, default=Path("build") / "fmus",
-                        help="folder of the pythonfmu twin FMUs (default build/fmus)")
-    parser.add_argument("--out", type=Path, default=Path("build") / "fmus", help="output folder")
-    parser.add_argument("--clean", action="store_true", help="rebuild even if up to date")
-    args = parser.parse_args(argv)
-    unknown = [n for n in args.names if n not in NATIVE]
-    if unknown:
-        print(f"native build: unknown FMU {', '.join(unknown)}; expected any of {', '.join(NATIVE)}",
-              file=sys.stderr)
-        return 2
-    names = args.names or list(NATIVE)
-    twins = {NATIVE[n].twin: args.twins / f"{NATIVE[n].twin}.fmu" for n in names}
-    try:
-        build(names, twins, args.out, clean=args.clean)
-    except NativeBuildError as exc:
-        print(f"native build: {exc}", file=sys.stderr)
-        return 1
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
