@@ -131,7 +131,17 @@ static void congruence(int n, const double *A, int ta, const double *X, double *
             if (!(d > 0)) return 1;                                      \
             d = SQRT(d);                                                 \
             L[j * n + j] = d;                                            \
-            for (int i = j + 1; i < n; i++) {                            \
+            int i = j + 1;                                               \
+            for (; i + 1 < n; i += 2) { /* two rows side by side */      \
+                T s0 = A[i * n + j], s1 = A[(i + 1) * n + j];            \
+                for (int k = 0; k < j; k++) {                            \
+                    s0 -= L[i * n + k] * L[j * n + k];                   \
+                    s1 -= L[(i + 1) * n + k] * L[j * n + k];             \
+                }                                                        \
+                L[i * n + j] = s0 / d;                                   \
+                L[(i + 1) * n + j] = s1 / d;                             \
+            }                                                            \
+            for (; i < n; i++) {                                         \
                 T s = A[i * n + j];                                      \
                 for (int k = 0; k < j; k++) s -= L[i * n + k] * L[j * n + k]; \
                 L[i * n + j] = s / d;                                    \
@@ -144,17 +154,28 @@ static void congruence(int n, const double *A, int ta, const double *X, double *
 #define DEFINE_CHOL_SOLVE(NAME, T)                                       \
     static void NAME(int n, const T *L, double *y) {                     \
         T w[MAX_VARS];                                                   \
-        for (int i = 0; i < n; i++) {                                    \
+        int i = 0;                                                       \
+        for (; i + 1 < n; i += 2) { /* rows i and i + 1 side by side */  \
+            T s0 = y[i], s1 = y[i + 1];                                  \
+            for (int k = 0; k < i; k++) {                                \
+                s0 -= L[i * n + k] * w[k];                               \
+                s1 -= L[(i + 1) * n + k] * w[k];                         \
+            }                                                            \
+            w[i] = s0 / L[i * n + i];                                    \
+            s1 -= L[(i + 1) * n + i] * w[i];                             \
+            w[i + 1] = s1 / L[(i + 1) * n + i + 1];                      \
+        }                                                                \
+        for (; i < n; i++) {                                             \
             T s = y[i];                                                  \
             for (int k = 0; k < i; k++) s -= L[i * n + k] * w[k];        \
             w[i] = s / L[i * n + i];                                     \
         }                                                                \
-        for (int i = n - 1; i >= 0; i--) {                               \
+        for (i = n - 1; i >= 0; i--) {                                   \
             T s = w[i];                                                  \
             for (int k = i + 1; k < n; k++) s -= L[k * n + i] * w[k];    \
             w[i] = s / L[i * n + i];                                     \
         }                                                                \
-        for (int i = 0; i < n; i++) y[i] = (double)w[i];                 \
+        for (int r = 0; r < n; r++) y[r] = (double)w[r];                 \
     }
 
 DEFINE_CHOLESKY(cholesky, double, sqrt)
@@ -163,35 +184,42 @@ DEFINE_CHOL_SOLVE(chol_solve, double)
 DEFINE_CHOL_SOLVE(chol_solve_ext, ext)
 
 /* One-sided Jacobi SVD (Hestenes): M = U diag(s) Vᵀ, M n×n, overwritten by U. The squared
- * column norms are kept and updated by each rotation. */
+ * column norms are kept and updated by each rotation. The columns of M and V are worked on
+ * as the rows of their transposes, which keeps each rotation in contiguous memory. */
 static int svd(int n, double *M, double *s, double *V) {
-    double nrm[MAX_N];
-    memset(V, 0, sizeof(double) * n * n);
-    for (int i = 0; i < n; i++) V[i * n + i] = 1.0;
+    double nrm[MAX_N], Mt[MAX_N * MAX_N], Vt[MAX_N * MAX_N];
+    memset(Vt, 0, sizeof(double) * n * n);
+    for (int i = 0; i < n; i++) Vt[i * n + i] = 1.0;
+    for (int j = 0; j < n; j++)
+        for (int k = 0; k < n; k++) Mt[j * n + k] = M[k * n + j];
     for (int j = 0; j < n; j++) {
         double a = 0.0;
-        for (int k = 0; k < n; k++) a += M[k * n + j] * M[k * n + j];
+        for (int k = 0; k < n; k++) a += Mt[j * n + k] * Mt[j * n + k];
         nrm[j] = a;
     }
     for (int sweep = 0; sweep < 60; sweep++) {
         double off = 0.0;
         for (int p = 0; p < n - 1; p++)
             for (int q = p + 1; q < n; q++) {
+                double *mp = Mt + p * n, *mq = Mt + q * n, *vp = Vt + p * n, *vq = Vt + q * n;
                 double a = nrm[p], b = nrm[q], g = 0.0;
-                for (int k = 0; k < n; k++) g += M[k * n + p] * M[k * n + q];
-                if (g == 0.0 || fabs(g) <= 1e-16 * sqrt(a * b)) continue;
-                off = fmax(off, fabs(g) / sqrt(a * b));
+                for (int k = 0; k < n; k++) g += mp[k] * mq[k];
+                if (g == 0.0) continue;
+                const double ab = sqrt(a * b);
+                if (fabs(g) <= 1e-16 * ab) continue;
+                off = fmax(off, fabs(g) / ab);
                 double zeta = (b - a) / (2.0 * g);
                 double t = (zeta >= 0 ? 1.0 : -1.0) / (fabs(zeta) + sqrt(1.0 + zeta * zeta));
                 double cs = 1.0 / sqrt(1.0 + t * t), sn = cs * t;
                 for (int k = 0; k < n; k++) {
-                    double x = M[k * n + p], y = M[k * n + q];
-                    M[k * n + p] = cs * x - sn * y;
-                    M[k * n + q] = sn * x + cs * y;
-                    x = V[k * n + p];
-                    y = V[k * n + q];
-                    V[k * n + p] = cs * x - sn * y;
-                    V[k * n + q] = sn * x + cs * y;
+                    double x = mp[k], y = mq[k];
+                    mp[k] = cs * x - sn * y;
+                    mq[k] = sn * x + cs * y;
+                }
+                for (int k = 0; k < n; k++) {
+                    double x = vp[k], y = vq[k];
+                    vp[k] = cs * x - sn * y;
+                    vq[k] = sn * x + cs * y;
                 }
                 nrm[p] = a - t * g;
                 nrm[q] = b + t * g;
@@ -199,12 +227,14 @@ static int svd(int n, double *M, double *s, double *V) {
         if (off <= 1e-15) {
             for (int j = 0; j < n; j++) { /* the norms afresh, not as updated */
                 double a = 0.0;
-                for (int k = 0; k < n; k++) a += M[k * n + j] * M[k * n + j];
+                for (int k = 0; k < n; k++) a += Mt[j * n + k] * Mt[j * n + k];
                 a = sqrt(a);
                 if (!(a > 0.0)) return 1;
                 s[j] = a;
-                for (int k = 0; k < n; k++) M[k * n + j] /= a;
+                for (int k = 0; k < n; k++) M[k * n + j] = Mt[j * n + k] / a;
             }
+            for (int j = 0; j < n; j++)
+                for (int k = 0; k < n; k++) V[k * n + j] = Vt[j * n + k];
             return 0;
         }
     }
@@ -386,8 +416,9 @@ static void scale_columns(Block *B) {
     const double r2 = sqrt(2.0);
     for (int v = 0; v < B->nvar; v++) {
         const double *Gv = B->Gm + (size_t)v * nn;
-        double T[MAX_N * MAX_N] = {0};
+        double T[MAX_N * MAX_N];
         int used[MAX_N] = {0}, cols[MAX_N], nc = 0;
+        memset(T, 0, sizeof(double) * nn);
         for (int e = 0; e < B->nnz[v]; e++) { /* T = R⁻¹ G_j, by the columns q that G_j has */
             int idx = B->ent[v * nn + e], p = idx / n, q = idx % n;
             for (int i = 0; i < n; i++) T[i * n + q] += Gv[idx] * B->Rinv[i * n + p];
@@ -428,19 +459,41 @@ static void minus_rx_Gst(const Problem *P, const double *rx, const double *y, do
     }
 }
 
-/* H = ĜᵀĜ + δI in long double, and its Cholesky factor; 0 on success */
+/* H = ĜᵀĜ + δI in long double, and its Cholesky factor; 0 on success. Each entry of a
+ * block is one sum over the svec rows in order; four of them are summed side by side, which
+ * hides the latency of the additions and changes no rounding. */
 static int factor_H(const Problem *P, ext *H, ext *L) {
     int n = P->n;
     for (int i = 0; i < n * n; i++) H[i] = 0.0L;
     for (int k = 0; k < P->nb; k++) {
         const Block *B = &P->b[k];
+        const int d = B->d;
         for (int v = 0; v < B->nvar; v++) {
-            const double *gv = B->Gs + (size_t)v * B->d;
-            for (int u = 0; u <= v; u++) {
-                const double *gu = B->Gs + (size_t)u * B->d;
+            const double *gv = B->Gs + (size_t)v * d;
+            const int b = B->var[v];
+            int u = 0;
+            for (; u + 3 <= v; u += 4) {
+                const double *g0 = B->Gs + (size_t)u * d, *g1 = g0 + d, *g2 = g1 + d, *g3 = g2 + d;
+                ext a0 = 0.0L, a1 = 0.0L, a2 = 0.0L, a3 = 0.0L;
+                for (int i = 0; i < d; i++) {
+                    const ext w = gv[i];
+                    a0 += (ext)g0[i] * w;
+                    a1 += (ext)g1[i] * w;
+                    a2 += (ext)g2[i] * w;
+                    a3 += (ext)g3[i] * w;
+                }
+                const ext acc[4] = {a0, a1, a2, a3};
+                for (int t = 0; t < 4; t++) {
+                    const int a = B->var[u + t];
+                    H[a * n + b] += acc[t];
+                    if (a != b) H[b * n + a] += acc[t];
+                }
+            }
+            for (; u <= v; u++) {
+                const double *gu = B->Gs + (size_t)u * d;
                 ext acc = 0.0L;
-                for (int i = 0; i < B->d; i++) acc += (ext)gu[i] * gv[i];
-                int a = B->var[u], b = B->var[v];
+                for (int i = 0; i < d; i++) acc += (ext)gu[i] * gv[i];
+                const int a = B->var[u];
                 H[a * n + b] += acc;
                 if (a != b) H[b * n + a] += acc;
             }
