@@ -47,7 +47,7 @@ typedef struct {
     int *nnz;       /* stored entries of each G_j, (nvar,) */
     int *ent;       /* the entries p·n + q of each, (nvar, n·n) */
     double *Gs;     /* the scaled Ĝ_j in svec, (nvar, d) */
-    double R[MAX_N * MAX_N], Rinv[MAX_N * MAX_N], lam[MAX_N];
+    double Rinv[MAX_N * MAX_N], lam[MAX_N]; /* the scaling R⁻¹ and λ */
 } Block;
 
 typedef struct {
@@ -183,13 +183,12 @@ DEFINE_CHOLESKY(cholesky_ext, ext, sqrtl)
 DEFINE_CHOL_SOLVE(chol_solve, double)
 DEFINE_CHOL_SOLVE(chol_solve_ext, ext)
 
-/* One-sided Jacobi SVD (Hestenes): M = U diag(s) Vᵀ, M n×n, overwritten by U. The squared
- * column norms are kept and updated by each rotation. The columns of M and V are worked on
- * as the rows of their transposes, which keeps each rotation in contiguous memory. */
-static int svd(int n, double *M, double *s, double *V) {
-    double nrm[MAX_N], Mt[MAX_N * MAX_N], Vt[MAX_N * MAX_N];
-    memset(Vt, 0, sizeof(double) * n * n);
-    for (int i = 0; i < n; i++) Vt[i * n + i] = 1.0;
+/* One-sided Jacobi SVD (Hestenes) of an n×n M = U diag(s) Vᵀ: the singular values s and
+ * Uᵀ (row i is the i-th left singular vector); V is not formed. The columns of M are worked
+ * on as the rows of Mᵀ, which keeps each rotation in contiguous memory, and their squared
+ * norms are kept and updated by each rotation. */
+static int svd(int n, const double *M, double *s, double *Ut) {
+    double nrm[MAX_N], Mt[MAX_N * MAX_N];
     for (int j = 0; j < n; j++)
         for (int k = 0; k < n; k++) Mt[j * n + k] = M[k * n + j];
     for (int j = 0; j < n; j++) {
@@ -201,7 +200,7 @@ static int svd(int n, double *M, double *s, double *V) {
         double off = 0.0;
         for (int p = 0; p < n - 1; p++)
             for (int q = p + 1; q < n; q++) {
-                double *mp = Mt + p * n, *mq = Mt + q * n, *vp = Vt + p * n, *vq = Vt + q * n;
+                double *mp = Mt + p * n, *mq = Mt + q * n;
                 double a = nrm[p], b = nrm[q], g = 0.0;
                 for (int k = 0; k < n; k++) g += mp[k] * mq[k];
                 if (g == 0.0) continue;
@@ -216,11 +215,6 @@ static int svd(int n, double *M, double *s, double *V) {
                     mp[k] = cs * x - sn * y;
                     mq[k] = sn * x + cs * y;
                 }
-                for (int k = 0; k < n; k++) {
-                    double x = vp[k], y = vq[k];
-                    vp[k] = cs * x - sn * y;
-                    vq[k] = sn * x + cs * y;
-                }
                 nrm[p] = a - t * g;
                 nrm[q] = b + t * g;
             }
@@ -231,10 +225,8 @@ static int svd(int n, double *M, double *s, double *V) {
                 a = sqrt(a);
                 if (!(a > 0.0)) return 1;
                 s[j] = a;
-                for (int k = 0; k < n; k++) M[k * n + j] = Mt[j * n + k] / a;
+                for (int k = 0; k < n; k++) Ut[j * n + k] = Mt[j * n + k] / a;
             }
-            for (int j = 0; j < n; j++)
-                for (int k = 0; k < n; k++) V[k * n + j] = Vt[j * n + k];
             return 0;
         }
     }
@@ -384,26 +376,21 @@ static void free_blocks(Problem *P) {
 
 /* NT scaling of one block from (S̃, Z̃) given in the present scaled space: R ← R R̃ with
  * R̃⁻¹ S̃ R̃⁻ᵀ = Σ = R̃ᵀ Z̃ R̃, from S̃ = L₁L₁ᵀ, Z̃ = L₂L₂ᵀ, L₂ᵀL₁ = U Σ Vᵀ:
- * R̃ = L₁ V Σ^{-1/2}, R̃⁻¹ = Σ^{-1/2} Uᵀ L₂ᵀ (CVXOPT notes, section 4.4). */
+ * R̃ = L₁ V Σ^{-1/2}, R̃⁻¹ = Σ^{-1/2} Uᵀ L₂ᵀ (CVXOPT notes, section 4.4). The method uses
+ * R⁻¹ only, so only R⁻¹ ← R̃⁻¹ R⁻¹ is kept, and V is not needed. */
 static int rescale(Block *B, const double *St, const double *Zt) {
     int n = B->n;
-    double L1[MAX_N * MAX_N], L2[MAX_N * MAX_N], M[MAX_N * MAX_N], Vs[MAX_N * MAX_N], s[MAX_N];
-    double Rt[MAX_N * MAX_N], Rti[MAX_N * MAX_N], T[MAX_N * MAX_N];
+    double L1[MAX_N * MAX_N], L2[MAX_N * MAX_N], M[MAX_N * MAX_N], Ut[MAX_N * MAX_N], s[MAX_N];
+    double Rti[MAX_N * MAX_N], T[MAX_N * MAX_N];
     if (cholesky(n, St, L1) || cholesky(n, Zt, L2)) return 1;
     mul(n, L2, 1, L1, 0, M);
-    if (svd(n, M, s, Vs)) return 1; /* M now holds U */
+    if (svd(n, M, s, Ut)) return 1;
     for (int i = 0; i < n; i++)
         for (int j = 0; j < n; j++) {
-            double a = 0.0, b = 0.0;
-            for (int k = 0; k < n; k++) {
-                a += L1[i * n + k] * Vs[k * n + j];
-                b += M[k * n + i] * L2[j * n + k];
-            }
-            Rt[i * n + j] = a / sqrt(s[j]);
+            double b = 0.0;
+            for (int k = 0; k < n; k++) b += Ut[i * n + k] * L2[j * n + k];
             Rti[i * n + j] = b / sqrt(s[i]);
         }
-    mul(n, B->R, 0, Rt, 0, T);
-    memcpy(B->R, T, sizeof(double) * n * n);
     mul(n, Rti, 0, B->Rinv, 0, T);
     memcpy(B->Rinv, T, sizeof(double) * n * n);
     memcpy(B->lam, s, sizeof(double) * n);
@@ -677,9 +664,8 @@ int sdp_ipm_solve(int n, int m, int nblocks, const int *sizes, const int *colptr
         for (int k = 0; k < nblocks; k++) {
             Block *B = &P.b[k];
             double St[MAX_N * MAX_N], Zt[MAX_N * MAX_N];
-            memset(B->R, 0, sizeof B->R);
             memset(B->Rinv, 0, sizeof B->Rinv);
-            for (int i = 0; i < B->n; i++) B->R[i * B->n + i] = B->Rinv[i * B->n + i] = 1.0;
+            for (int i = 0; i < B->n; i++) B->Rinv[i * B->n + i] = 1.0;
             smat(B->n, s + B->off, St);
             smat(B->n, z + B->off, Zt);
             if (rescale(B, St, Zt)) goto done;
