@@ -2,9 +2,9 @@
 
     python build_fmu.py [--clean] [--out build/fmus] [NAME ...]
 
-NAME is any of MHHinfController, DFLController, WMRPlant, SignalSource, and the native
-WMRPlantNative, MHHinfControllerNative (default: all; the native ones where there is a C
-compiler). An FMU is rebuilt only when its sources, this script or pythonfmu changed
+NAME is any of MHHinfController, DFLController, WMRPlant, SignalSource, SampledSignal, and the
+native WMRPlantNative, MHHinfControllerNative, SampledSignalNative (default: all; the native ones
+where there is a C compiler). An FMU is rebuilt only when its sources, this script or pythonfmu changed
 (``--clean``: always). The native FMUs (C99, no Python inside) are built by
 :mod:`fmus.native.build` from their pythonfmu twins, whose variables they take over.
 
@@ -12,10 +12,11 @@ Each FMU carries in its ``resources/`` a copy of the project's ``plant_models``,
 ``fmu_controller`` and ``fmus`` packages (without ``fmus/native``, the native FMUs' sources)
 under one top-level package named after their content hash (``wmr_<hash>``), so that FMUs
 built from different versions of this project can share one Python interpreter, and a
-``requirements.txt`` of what they import. The SignalSource FMU (disturbance signals for an SSP
-export) also needs the modules of ``cosim`` in :data:`COSIM_FILES`, which every FMU carries
-with the packages. pythonfmu writes no units, no output dependencies and no InitialUnknowns;
-:func:`finish_model_description` adds them (the dependencies each adapter declares, at
+``requirements.txt`` of what they import. The SignalSource and SampledSignal FMUs (disturbance
+signals for the SSP and OSP exports) also need the modules of ``cosim`` in :data:`COSIM_FILES`,
+which every FMU carries with the packages; a class's ``resource_files`` ({name: text}) are
+written into its FMU's resources too. pythonfmu writes no units, no output dependencies and no
+InitialUnknowns; :func:`finish_model_description` adds them (the dependencies each adapter declares, at
 communication points and in initialisation mode: :func:`output_dependencies`), declares every
 unit in UnitDefinitions, and checks that every variable has a description. Every FMU is then
 checked with ``fmpy.validation.validate_fmu``; a build with a problem fails.
@@ -45,6 +46,7 @@ PACKAGES = ("plant_models", "references", "fmu_controller", "fmus")
 COSIM_FILES = (
     "cosim/__init__.py", "cosim/master/__init__.py", "cosim/master/signals.py",
     "cosim/master/manipulators.py", "cosim/export/__init__.py", "cosim/export/signal_source.py",
+    "cosim/export/sampled_signal.py", "cosim/export/clock.py",
 )
 #: The folder holding the packages (the repository, or site-packages once installed).
 ROOT = Path(__file__).resolve().parent.parent
@@ -69,6 +71,7 @@ FMUS: dict[str, FMUSpec] = {
         FMUSpec("DFLController", "fmus.dfl", ("numpy>=1.26",)),
         FMUSpec("WMRPlant", "fmus.plant", ("numpy>=1.26",)),
         FMUSpec("SignalSource", "cosim.export.signal_source", ("numpy>=1.26",)),
+        FMUSpec("SampledSignal", "cosim.export.sampled_signal", ("numpy>=1.26",)),
     )
 }
 
@@ -308,6 +311,10 @@ def build_one(
         stage = Path(tmp)
         vendor(stage, package)
         (stage / "requirements.txt").write_text("\n".join(spec.requirements) + "\n")
+        # files of the FMU's resources/ besides the packages: the class's resource_files {name: text}
+        data = dict(getattr(getattr(importlib.import_module(spec.module), spec.name), "resource_files", {}))
+        for name, text in data.items():
+            (stage / name).write_text(text, encoding="utf-8")
         script = stage / f"{spec.name}.py"
         texts = {name: value for name, value in (starts or {}).items() if isinstance(value, str)}
         starts = {name: float(value) for name, value in (starts or {}).items() if name not in texts}
@@ -318,7 +325,8 @@ def build_one(
         raw.mkdir()
         try:
             built = FmuBuilder.build_FMU(
-                script, dest=raw / target.name, project_files=[stage / package, stage / "requirements.txt"],
+                script, dest=raw / target.name, project_files=[stage / package, stage / "requirements.txt",
+                                                                  *(stage / name for name in data)],
                 canGetAndSetFMUstate=True, canSerializeFMUstate=True,
             )
             module = importlib.import_module(f"{package}.{spec.module}")

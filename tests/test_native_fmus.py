@@ -57,8 +57,8 @@ STUB_CORE = HERE / "native" / "stub_core"
 CYCLES = HERE / "native" / "fmi2_cycles.c"
 C_HOST = ROOT / "examples" / "c_host" / "fmi2_host.c"
 COMPILER = shutil.which("cc") or shutil.which("gcc")
-PLANT, CONTROLLER = "WMRPlantNative", "MHHinfControllerNative"
-TWIN = {PLANT: "WMRPlant", CONTROLLER: "MHHinfController"}
+PLANT, CONTROLLER, SAMPLED = "WMRPlantNative", "MHHinfControllerNative", "SampledSignalNative"
+TWIN = {PLANT: "WMRPlant", CONTROLLER: "MHHinfController", SAMPLED: "SampledSignal"}
 #: The real core when its source is there, else the tests' stand-in (WMR_NATIVE_STUB=1: the stand-in).
 CORE = native.CORE if (native.CORE / "mhhinf.c").exists() and not os.environ.get("WMR_NATIVE_STUB") \
     else STUB_CORE
@@ -69,11 +69,11 @@ pytestmark = [pytest.mark.skipif(COMPILER is None, reason="no C compiler (cc) he
 
 @pytest.fixture(scope="session")
 def native_fmus(built_fmus: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """The two native FMUs, built once per session from the session's twins: {name: path}."""
+    """The native FMUs, built once per session from the session's twins: {name: path}."""
     out = tmp_path_factory.mktemp("native_fmus")
     return {name: native.build_native(native.NATIVE[name], built_fmus[TWIN[name]], out,
                                       core=CORE if name == CONTROLLER else None, log=lambda _m: None)
-            for name in (PLANT, CONTROLLER)}
+            for name in (PLANT, CONTROLLER, SAMPLED)}
 
 
 def status_of(call, *args) -> int:
@@ -666,6 +666,8 @@ def cycle_arguments(path: Path, every: int) -> list[str]:
         params = {"m": 80.0, "x0": 0.1, "y0": -1.0, "phi0": 0.4}
         inputs = {"tau1": 1.5, "tau2": -1.0, "w1": 0.5, "w2": 0.1}
         step = 0.01
+    elif name == SAMPLED:  # no Real parameter, no input: the table of cycle_resources
+        params, inputs, step = {}, {}, 0.01
     else:
         params = {"m": 80.0, "r_c": 1.0}
         inputs = measurement(0)
@@ -677,15 +679,30 @@ def cycle_arguments(path: Path, every: int) -> list[str]:
             "--", *(f"{vr[k]}={v!r}" for k, v in inputs.items()), "--", *reals, "--", *ints]
 
 
-EVERY = {PLANT: 1, CONTROLLER: 50}  # cycles with steps and error paths: every one / every 50th
+EVERY = {PLANT: 1, CONTROLLER: 50, SAMPLED: 1}  # cycles with steps and error paths: every one / 50th
+#: A table of two columns, and ones that must fail the instantiation (read under the sanitisers).
+TABLE = '"time","a","b"\n0.0,0.0,1.5\n0.01,-2.5,1.5\n0.015,3.0,1e-300\n'
+BAD_TABLES = {
+    "no header": "0.0,1.0\n", "a short row": '"time","a","b"\n0.0,1.0\n', "empty": "",
+    "a line too long": '"time","a"\n' + "0" * 5000 + ",1.0\n", "a name unquoted": '"time",a\n',
+    "time going back": '"time","a"\n1.0,1.0\n0.5,2.0\n',
+}
+
+
+def cycle_resources(folder: Path, text: str = TABLE) -> dict[str, str]:
+    """The environment of the cycle driver with a resource folder holding samples.csv ``text``."""
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "samples.csv").write_text(text)
+    return {"CYCLES_RESOURCES": folder.as_uri()}
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", [PLANT, CONTROLLER])
+@pytest.mark.parametrize("name", [PLANT, CONTROLLER, SAMPLED])
 def test_1000_cycles_clean_under_address_and_undefined_behaviour_sanitizers(native_fmus, name, tmp_path):
     """The FMU's own sources/ compiled with -fsanitize=address,undefined into the cycle driver:
     1000 instantiate/free cycles with every error path; LeakSanitizer reports any leak at exit,
-    and any finding fails the run."""
+    and any finding fails the run. The sampled signal also reads every bad table once, each
+    refused at fmi2Instantiate with no finding."""
     unzipped = extracted(native_fmus[name])
     listed = re.findall(r'<File name="([^"]+)"', (unzipped / "modelDescription.xml").read_text())
     binary = tmp_path / "cycles"
@@ -695,15 +712,27 @@ def test_1000_cycles_clean_under_address_and_undefined_behaviour_sanitizers(nati
                     *(str(unzipped / "sources" / f) for f in listed), "-lm"], check=True)
     env = {"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=0:exitcode=23",
            "UBSAN_OPTIONS": "print_stacktrace=1:halt_on_error=1:exitcode=24", "PATH": "/usr/bin:/bin"}
+    if name == SAMPLED:
+        env.update(cycle_resources(tmp_path / "resources"))
     run = subprocess.run([str(binary), *cycle_arguments(native_fmus[name], EVERY[name])], env=env,
                          capture_output=True, text=True, timeout=600)
     assert run.returncode == 0 and run.stdout.strip() == "done 1000", run.stderr[-4000:]
     assert "ERROR: " not in run.stderr and "runtime error" not in run.stderr, run.stderr[-4000:]
+    if name != SAMPLED:
+        return
+    for why, text in BAD_TABLES.items():
+        bad = {**env, **cycle_resources(tmp_path / why.replace(" ", "_"), text), "CYCLES_LOG": "1"}
+        run = subprocess.run([str(binary), *cycle_arguments(native_fmus[name], EVERY[name])], env=bad,
+                             capture_output=True, text=True, timeout=600)
+        failed = run.returncode == 1 and "cycle 0: fmi2Instantiate failed" in run.stderr
+        assert failed, (why, run.stderr[-2000:])
+        assert "samples.csv: line " in run.stderr, (why, run.stderr[-2000:])
+        assert "ERROR: " not in run.stderr and "runtime error" not in run.stderr, (why, run.stderr[-4000:])
 
 
 @pytest.mark.slow
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="no valgrind")
-@pytest.mark.parametrize("name", [PLANT, CONTROLLER])
+@pytest.mark.parametrize("name", [PLANT, CONTROLLER, SAMPLED])
 def test_1000_cycles_of_the_shipped_library_leak_nothing_under_valgrind(native_fmus, name, tmp_path):
     """The shipped binaries/linux64/<id>.so, linked into the cycle driver, under valgrind
     --leak-check=full: no error, nothing definitely, indirectly or possibly lost."""
@@ -712,11 +741,12 @@ def test_1000_cycles_of_the_shipped_library_leak_nothing_under_valgrind(native_f
     binary = tmp_path / "cycles"
     subprocess.run([COMPILER, "-std=c99", "-O2", f"-I{unzipped / 'sources'}", "-o", str(binary), str(CYCLES),
                     str(so), f"-Wl,-rpath,{so.parent}"], check=True)
-    every = {PLANT: 1, CONTROLLER: 250}[name]
+    every = {PLANT: 1, CONTROLLER: 250, SAMPLED: 1}[name]
+    env = {"PATH": "/usr/bin:/bin", **(cycle_resources(tmp_path / "resources") if name == SAMPLED else {})}
     run = subprocess.run(["valgrind", "--leak-check=full", "--show-leak-kinds=all",
                           "--errors-for-leak-kinds=all", "--error-exitcode=25", str(binary),
                           *cycle_arguments(native_fmus[name], every)],
-                         capture_output=True, text=True, timeout=900)
+                         capture_output=True, text=True, timeout=900, env=env)
     assert run.returncode == 0 and run.stdout.strip() == "done 1000", run.stderr[-4000:]
     assert "ERROR SUMMARY: 0 errors" in run.stderr, run.stderr[-4000:]
     assert "All heap blocks were freed" in run.stderr, run.stderr[-3000:]

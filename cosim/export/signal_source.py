@@ -16,10 +16,8 @@ Parameters (String, fixed), JSON text:
 A definition that does not parse is refused (logged at fmi2Error; every step is then
 discarded, as for the other FMUs of the project).
 
-The time of a communication point is ``t0 + n·h`` after n equal steps h from t0, as a
-fixed-step master counts it (the Python master's ``n·base_step``), not a sum of steps whose
-round-off could move a point across a window edge; after a step of another size it counts
-anew from that step's start.
+The time of a communication point is ``t0 + n·h`` after n equal steps h from t0
+(:class:`cosim.export.clock.PointClock`).
 """
 
 from __future__ import annotations
@@ -30,10 +28,10 @@ from typing import Any
 
 from pythonfmu import DefaultExperiment, Fmi2Variability
 
+from cosim.export.clock import PointClock
 from cosim.master.manipulators import InputManipulator, event_definition, event_from_definition
 from cosim.master.signals import signal_definition, signal_from_definition
 from fmus.guard import GuardedSlave, TextCheck
-from plant_models.timing import same_instant
 
 #: The unit written for ``y``: none, since one FMU drives inputs in N or N·m alike.
 NO_UNIT = ""
@@ -66,7 +64,7 @@ class SignalSource(GuardedSlave):
             set_by=("signals", "events"),
         )
         self.value = 0.0
-        self._origin, self._steps, self._h = 0.0, 0, 0.0
+        self.clock = PointClock()
 
     @staticmethod
     def encode(signals: list, events: list) -> dict[str, str]:
@@ -78,27 +76,20 @@ class SignalSource(GuardedSlave):
 
     def setup_experiment(self, start_time: float, *args: Any) -> None:
         super().setup_experiment(start_time, *args)
-        self._origin, self._steps, self._h = float(start_time), 0, 0.0
-
-    def now(self) -> float:
-        """The time of the current communication point [s] (see the module docstring)."""
-        return self._origin + self._steps * self._h
+        self.clock.start(start_time)
 
     def refresh(self) -> None:
-        self.value = self.manipulator(self.now(), None)
+        self.value = self.manipulator(self.clock.now(), None)
 
     def advance(self, t: float, h: float) -> str | None:
-        if not (same_instant(h, self._h) and same_instant(t, self.now())):
-            self._origin, self._steps, self._h = t, 0, h
-        self._steps += 1
+        self.clock.advance(t, h)
         return None
 
     def snapshot(self) -> Any:
-        return {"clock": [self._origin, self._steps, self._h], "held": dict(self.manipulator._held)}
+        return {"clock": self.clock.state(), "held": dict(self.manipulator._held)}
 
     def restore(self, state: Any) -> None:  # after invalidate(): GuardedSlave rebuilt the manipulator
-        origin, steps, h = state["clock"]
-        self._origin, self._steps, self._h = float(origin), int(steps), float(h)
+        self.clock.restore(state["clock"])
         self.manipulator._held.update({int(k): float(v) for k, v in state["held"].items()})
 
     def invalidate(self) -> None:

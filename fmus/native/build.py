@@ -93,10 +93,15 @@ class NativeSpec:
     module: str
     sources: Callable[[], list[Path]]
     config_map: bool = False  # generate fmu_config_map.h: the parameters onto mh_config's fields
+    resources: tuple[str, ...] = ()  # files of the twin's resources/ the native FMU carries too
 
 
 def plant_sources() -> list[Path]:
     return [HERE / "plant" / "plant.c"]
+
+
+def signal_sources() -> list[Path]:
+    return [HERE / "signal" / "sampled.c"]
 
 
 def controller_sources(core: Path = CORE) -> list[Path]:
@@ -135,6 +140,8 @@ NATIVE: dict[str, NativeSpec] = {
     for spec in (
         NativeSpec("WMRPlantNative", "WMRPlant", "fmus.plant", plant_sources),
         NativeSpec("MHHinfControllerNative", "MHHinfController", "fmus.mhhinf", controller_sources, True),
+        NativeSpec("SampledSignalNative", "SampledSignal", "cosim.export.sampled_signal", signal_sources,
+                   resources=("samples.csv",)),
     )
 }
 
@@ -519,6 +526,7 @@ def build_native(spec: NativeSpec, twin_fmu: Path, out_dir: Path, core: Path | N
 
     with zipfile.ZipFile(twin_fmu) as z:
         twin_md = z.read("modelDescription.xml")
+        data = {name: z.read(f"resources/{name}") for name in spec.resources}
     md = ET.fromstring(twin_md)
     variables = read_variables(md)
     checks = probe_checks(spec, variables)
@@ -552,6 +560,8 @@ def build_native(spec: NativeSpec, twin_fmu: Path, out_dir: Path, core: Path | N
                 z.write(path, arc)
             for source in sources:
                 z.write(stage / source, f"sources/{source}")
+            for name, content in data.items():
+                z.writestr(f"resources/{name}", content)
         problems = validate_fmu(str(partial))
         if problems:
             partial.unlink()

@@ -10,7 +10,9 @@
  * OUT_VR and the Integer outputs INT_VR at each point, and goes through the error paths: a NaN input, a bad parameter, calls out of
  * order, a state got, serialised, deserialised, set and freed, a garbled state refused, a reset
  * and initialisation again. Cycle 0 also tries a wrong GUID. Prints "done N" at the end; exit
- * status 1 if a call that must succeed did not.
+ * status 1 if a call that must succeed did not. The resource location given to fmi2Instantiate
+ * is $CYCLES_RESOURCES (a file URI; default file:///nowhere); with $CYCLES_LOG set, the FMU's
+ * messages go to stderr.
  */
 #include <math.h>
 #include <stdarg.h>
@@ -28,6 +30,7 @@ static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status
     va_start(args, message);
     vsnprintf(text, sizeof text, message, args); /* exercises the FMU's escaping of % */
     va_end(args);
+    if (getenv("CYCLES_LOG") != NULL) fprintf(stderr, "log: %s\n", text);
 }
 
 #define MAX 64
@@ -49,7 +52,7 @@ static void must_not(fmi2Status status, const char *what, int cycle) {
 }
 
 int main(int argc, char **argv) {
-    const char *guid;
+    const char *guid, *resources = getenv("CYCLES_RESOURCES");
     int cycles, every, i, k, part = 0;
     double step;
     fmi2ValueReference par_vr[MAX], set_vr[MAX], out_vr[MAX], int_vr[MAX];
@@ -62,6 +65,7 @@ int main(int argc, char **argv) {
         return 2;
     }
     guid = argv[1];
+    if (resources == NULL) resources = "file:///nowhere";
     cycles = atoi(argv[2]);
     every = atoi(argv[3]);
     step = atof(argv[4]);
@@ -97,7 +101,7 @@ int main(int argc, char **argv) {
             fprintf(stderr, "a wrong GUID was accepted\n");
             failed = 1;
         }
-        c = fmi2Instantiate("cycle", fmi2CoSimulation, guid, "file:///nowhere", &callbacks, 0, 1);
+        c = fmi2Instantiate("cycle", fmi2CoSimulation, guid, resources, &callbacks, 0, 1);
         if (c == NULL) {
             fprintf(stderr, "cycle %d: fmi2Instantiate failed\n", k);
             return 1;
@@ -135,7 +139,7 @@ int main(int argc, char **argv) {
             bytes[size - 1] ^= 0x55;
             must_not(fmi2DeSerializeFMUstate(c, bytes, size - 1, &copy), "a garbled state", k);
             free(bytes);
-            must_not(fmi2SetReal(c, &set_vr[0], 1, &nan_value), "a NaN", k);
+            if (n_set > 0) must_not(fmi2SetReal(c, &set_vr[0], 1, &nan_value), "a NaN", k);
             must_not(fmi2SetReal(c, out_vr, 1, &bad), "setting an output", k);
             must_not(fmi2EnterInitializationMode(c), "fmi2EnterInitializationMode twice", k);
             must_not(fmi2DoStep(c, t, step, fmi2True), "a step with a fault", k);
@@ -150,7 +154,11 @@ int main(int argc, char **argv) {
             if (n_par > 0) must_not(fmi2SetReal(c, par_vr, 1, &bad), "the first parameter set to -1", k);
             fmi2ExitInitializationMode(c);
             fmi2GetReal(c, out_vr, (size_t)n_out, out);
-            must_not(fmi2DoStep(c, 0.0, step, fmi2True), "a step after a refused parameter", k);
+            if (n_par > 0) {
+                must_not(fmi2DoStep(c, 0.0, step, fmi2True), "a step after a refused parameter", k);
+            } else {
+                must(fmi2DoStep(c, 0.0, step, fmi2True), "a step after reset", k);
+            }
         }
         fmi2Terminate(c);
         fmi2FreeInstance(c);

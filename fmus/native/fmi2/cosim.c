@@ -22,6 +22,54 @@ static char *copy_text(const char *text) {
     return copy;
 }
 
+static int hex_digit(char c) {
+    if (c >= '0' && c <= '9') {
+        return c - '0';
+    }
+    if (c >= 'a' && c <= 'f') {
+        return c - 'a' + 10;
+    }
+    if (c >= 'A' && c <= 'F') {
+        return c - 'A' + 10;
+    }
+    return -1;
+}
+
+/* The local folder of a resource location, a file URI ("file:///C:/f", "file:/f",
+ * "file://localhost/f", with %XX escapes); NULL for none, another scheme or no memory. */
+static char *resource_folder(const char *uri) {
+    const char *p;
+    char *out;
+    size_t i = 0;
+    if (uri == NULL || strncmp(uri, "file:", 5) != 0) {
+        return NULL;
+    }
+    p = uri + 5;
+    if (strncmp(p, "//localhost/", 12) == 0) {
+        p += 11;
+    } else if (strncmp(p, "///", 3) == 0) {
+        p += 2;
+    }
+    if (p[0] == '/' && p[1] != '\0' && p[2] == ':') {
+        p += 1; /* /C:/... on Windows */
+    }
+    out = (char *)malloc(strlen(p) + 1);
+    if (out == NULL) {
+        return NULL;
+    }
+    while (*p != '\0') {
+        int high = p[0] == '%' ? hex_digit(p[1]) : -1, low = high >= 0 ? hex_digit(p[2]) : -1;
+        if (low >= 0) {
+            out[i++] = (char)(16 * high + low);
+            p += 3;
+        } else {
+            out[i++] = *p++;
+        }
+    }
+    out[i] = '\0';
+    return out;
+}
+
 int fmu_same_instant(double a, double b) {
     double scale = fmin(fabs(a), fabs(b));
     return fabs(a - b) <= FMU_TIME_TOL * (scale > 1.0 ? scale : 1.0);
@@ -193,6 +241,7 @@ static void free_instance(fmu_instance *inst) {
     free(inst->value);
     free(inst->fault);
     free(inst->name);
+    free(inst->resources);
     free(inst);
 }
 
@@ -246,7 +295,6 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     fmu_instance *inst;
     char msg[FMU_MSG_LEN];
     size_t i;
-    (void)fmuResourceLocation; /* the native FMUs have no resources */
     (void)visible;
     if (fmuType != fmi2CoSimulation) {
         early_log(logger, env, name, "%s is a co-simulation FMU only", cls->model_identifier);
@@ -283,6 +331,12 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
             free_instance(inst);
             return NULL;
         }
+    }
+    inst->resources = resource_folder(fmuResourceLocation);
+    if (fmuResourceLocation != NULL && strncmp(fmuResourceLocation, "file:", 5) == 0 && inst->resources == NULL) {
+        early_log(logger, env, name, "out of memory");
+        free_instance(inst);
+        return NULL;
     }
     restart_values(inst);
     inst->phase = FMU_INSTANTIATED;

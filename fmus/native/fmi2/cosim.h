@@ -108,6 +108,7 @@ struct fmu_instance {
     char *fault;                 /* why steps are discarded; NULL: none */
     double *value;               /* Real and Integer values by value reference */
     char **text;                 /* String values by value reference (NULL for other types) */
+    char *resources;             /* the local folder of fmuResourceLocation (a file URI); NULL: none */
     void *model;                 /* the model's data */
 };
 
