@@ -1,12 +1,12 @@
-"""The native FMUs where there is no Python (issue 16, item 7): the paper's loop, exported as an
-SSP of WMRPlantNative and MHHinfControllerNative, in Ecos with no variable of Python's set, and in
-libcosim from an interpreter that has libcosimpy and nothing else (no numpy). (The C host of
-examples/c_host under ``env -i``: tests/test_native_fmus.py.)
+"""The native FMUs where there is no Python (issue 16, item 7): the paper's run, disturbance
+included, exported as an SSP of WMRPlantNative, MHHinfControllerNative and SampledSignalNative
+(the disturbance's table), in Ecos with no variable of Python's set, and in libcosim from an
+interpreter that has libcosimpy and nothing else (no numpy). (The C host of examples/c_host under
+``env -i``: tests/test_native_fmus.py.)
 
 Both masters are of the Jacobi kind; the export sets the controller's ``sample_hold`` (see
 tests/test_libcosim.py), so both follow the fmpy master's run of the scenario as it is within
-:data:`JACOBI_BOUND`. The run is the paper's without its disturbance: the disturbance would come
-from SignalSource FMUs, which are pythonfmu ones.
+:data:`JACOBI_BOUND`.
 """
 # ruff: noqa: F811 - the fixture built_fmus is imported from tests.fmu_support and used as a parameter
 
@@ -24,16 +24,17 @@ import numpy as np
 import pytest
 
 from cosim.export import ecos, libcosim
-from cosim.export.ssp import PARAMETER_SET, export_ssp
+from cosim.export.ssp import PARAMETER_SET, export_fmus, export_ssp
 from cosim.fmu_build import build
 from cosim.run import ColumnRecorder
 from cosim.scenario.format import load_scenario
-from cosim.system import fmus_needed, recorded_columns, run_fmu
+from cosim.system import recorded_columns, run_fmu
 from tests.fmu_support import built_fmus  # noqa: F401
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
-#: max |master − fmpy master| of x and y [m] over the paper's 50 s without disturbance, for a
-#: Jacobi master on the exported SSP (libcosim measured 0.32e-3 and 0.40e-3 with these FMUs).
+#: max |master − fmpy master| of x and y [m] over the paper's 50 s, for a Jacobi master on the
+#: exported SSP (libcosim measured 0.38e-3 and 0.41e-3 with these FMUs and the disturbance; the
+#: pythonfmu SSP gives the same).
 JACOBI_BOUND = 0.5e-3
 #: Ecos prints 6 decimals.
 PRINTED = 5.0e-7
@@ -43,9 +44,10 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope="module")
 def native_setup(built_fmus: dict[str, Path], tmp_path_factory: pytest.TempPathFactory):
-    scenario = replace(load_scenario(SCENARIOS / "paper_fig4.toml"), disturbances=(), fmu_kind="native")
+    scenario = replace(load_scenario(SCENARIOS / "paper_fig4.toml"), fmu_kind="native")
+    assert scenario.disturbances
     fmu_dir = built_fmus["WMRPlant"].parent
-    build(fmus_needed([scenario]), fmu_dir, log=lambda _m: None)
+    build(export_fmus(scenario), fmu_dir, log=lambda _m: None)
     archive = export_ssp(scenario, fmu_dir, tmp_path_factory.mktemp("native_ssp") / "paper_native.ssp")
     recorder = ColumnRecorder(recorded_columns(scenario))
     run_fmu(scenario, fmu_dir, observers=(recorder,))
@@ -56,7 +58,8 @@ def test_the_archive_holds_native_fmus_only(native_setup) -> None:
     _, archive, _ = native_setup
     with zipfile.ZipFile(archive) as ssp:
         fmus = sorted(n for n in ssp.namelist() if n.endswith(".fmu"))
-        assert fmus == ["resources/MHHinfControllerNative.fmu", "resources/WMRPlantNative.fmu"]
+        assert fmus == ["resources/MHHinfControllerNative.fmu", "resources/SampledSignalNative.fmu",
+                        "resources/WMRPlantNative.fmu"]
         for name in fmus:
             with zipfile.ZipFile(ssp.open(name)) as fmu:
                 assert not any(n.startswith("resources/wmr_") for n in fmu.namelist())  # no Python inside

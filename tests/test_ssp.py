@@ -43,8 +43,10 @@ from cosim.export.ssp import (
     OSP_ANNOTATION,
     OSP_NS,
     PARAMETER_SET,
+    export_fmus,
     export_ssp,
 )
+from cosim.fmu_build import build
 from cosim.master.manipulators import Event, event_from_definition
 from cosim.master.signals import signal_definition, signal_from_definition
 from cosim.run import ColumnRecorder
@@ -131,7 +133,7 @@ def test_ssd_matches_the_fmus(name: str, fmu_dir: Path, tmp_path: Path) -> None:
         expected = [d.signal for d in scenario.disturbances if d.input == source.split("_")[1]]
         carried = [signal_from_definition(d) for d in json.loads(values[source]["signals"])]
         assert carried == expected or _same_tables(carried, expected), source
-        assert json.loads(values[source]["events"]) == []
+        assert "events" not in values[source]  # no events: the FMU's start value "[]", left out
 
     connections = list(root.iter(_ssd_tag("Connection")))
     assert len(connections) == len(scenario.links) + 2 == 9
@@ -273,8 +275,14 @@ def test_omsimulator_importer_logic_loads_every_component(fmu_dir: Path, tmp_pat
     everything = ["plant", "controller", "plant_w1", "plant_w2"]
     assert loaded["cli"] == loaded["python"] == everything
     # the disturbances' definitions are Strings, which its command line skips (said in the guide)
-    sources = {f"plant_w{j}.{p}" for j in (1, 2) for p in ("signals", "events")}
+    sources = {f"plant_w{j}.signals" for j in (1, 2)}
     assert sources <= set(loaded["unread"])
+    # with the native FMUs the sources are sampled tables: it skips nothing (the String
+    # parameters left are at their FMUs' start values and are not written)
+    native = replace(scenario, fmu_kind="native")
+    build(export_fmus(native), fmu_dir, log=lambda _m: None)
+    with zipfile.ZipFile(export_ssp(native, fmu_dir, tmp_path / "n.ssp")) as zf:
+        assert omsimulator_import(zf.read("SystemStructure.ssd"))["unread"] == []
     master = ET.fromstring(ssd).find(f".//{{{OMS_NS}}}FixedStepMaster")
     assert master is not None and float(master.get("stepSize", "nan")) == scenario.step
 

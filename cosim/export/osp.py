@@ -1,12 +1,13 @@
 """A scenario as an Open Simulation Platform system structure (``OspSystemStructure.xml``).
 
 libcosim (and the OSP tools built on it) read this file with the FMUs beside it: the same system
-as the SSP export (:mod:`cosim.export.ssp`: the plant, the controller, one SignalSource FMU per
+as the SSP export (:mod:`cosim.export.ssp`: the plant, the controller, a signal source per
 disturbed input, their connections and the scenario's parameter values), with what SSP 1.0
 cannot hold, a communication step per FMU::
 
     <folder>/OspSystemStructure.xml
     <folder>/WMRPlant.fmu, MHHinfController.fmu (or DFLController.fmu), SignalSource.fmu
+    (with --fmus native: the *Native.fmu and SampledSignalNative.fmu with its table)
 
 The base step is the scenario's step h; the plant and the signal sources step at h. The
 controller steps at h too unless told otherwise (``controller_step``): libcosim's master is of
@@ -35,6 +36,7 @@ from cosim.export.ssp import (
     check_exportable,
     connectors_of,
     fmu_sources,
+    pack_sources,
     scenario_parameters,
     source_links,
 )
@@ -132,8 +134,7 @@ def export_osp(
     step, FileExistsError if ``out`` is a folder with files. Returns the structure's path.
     """
     check_exportable(scenario)
-    sources = fmu_sources(scenario, Path(fmu_dir))
-    tree = system_structure(scenario, sources, controller_step)
+    built = fmu_sources(scenario, Path(fmu_dir))
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     if out.exists() and any(out.iterdir()):
@@ -141,9 +142,12 @@ def export_osp(
     with tempfile.TemporaryDirectory(prefix="osp_", dir=out.parent) as tmp:
         stage = Path(tmp) / "structure"
         stage.mkdir()
+        sources = pack_sources(scenario, built, stage)
+        tree = system_structure(scenario, sources, controller_step)
         tree.write(stage / STRUCTURE, encoding="UTF-8", xml_declaration=True)
         for path in sorted(set(sources.values())):
-            shutil.copyfile(path, stage / path.name)
+            if path.parent != stage:  # a sampled source is packed there already
+                shutil.copyfile(path, stage / path.name)
         if out.exists():
             out.rmdir()
         shutil.move(stage, out)  # a failed export leaves no half-written folder

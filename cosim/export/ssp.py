@@ -7,12 +7,18 @@ The archive holds ``SystemStructure.ssd`` and the FMUs under ``resources/``::
     plant                 resources/WMRPlant.fmu
     controller            resources/MHHinfController.fmu (or DFLController.fmu)
     <instance>_<input>    resources/SignalSource.fmu, one component per disturbed input
+                          (native FMUs: resources/SampledSignalNative.fmu, shared)
 
 SSP 1.0 has no signal sources of its own (and Ecos reads no signal dictionaries), so the
 signals and events of a scenario that act on an input nothing else feeds (the plant's w1 and
 w2) travel as a SignalSource component (:mod:`cosim.export.signal_source`) whose String parameters
 ``signals`` and ``events`` carry their definitions as JSON, with its output ``y`` connected to
-that input: ``plant_w1.y → plant.w1``. What SSP cannot hold is refused with a ValueError:
+that input: ``plant_w1.y → plant.w1``. With the native FMUs the sources are one
+SampledSignalNative FMU instead (:mod:`cosim.export.sampled_signal`): the master's values of the
+inputs at every base step as a table in its resources, a column per component chosen by its
+Integer parameter ``column`` (:func:`pack_sources`), so that no FMU needs Python and no String
+is needed (OMSimulator sets none). A String parameter at its FMU's start value is not written
+(:func:`string_starts`). What SSP cannot hold is refused with a ValueError:
 signals or events on an input a connection feeds (the master adds them to the connected value;
 an SSP connection only copies), on a parameter, and FMUs the scenario adds. The parameter
 values (the robot and its initial state ξ(0), the controller's model, reference and tuning,
@@ -55,6 +61,7 @@ from pathlib import Path
 
 from cosim.engine import initial_state, make_reference
 from cosim.export.ecos import SSC_NS, SSD_NS, add_parameter_set, fmu_variable_types
+from cosim.export.sampled_signal import SAMPLES_CSV, SampleTable, samples
 from cosim.export.signal_source import SignalSource
 from cosim.scenario.format import Scenario
 from cosim.scenario.wiring import Link, builtin_variables, fmu_variables_of
@@ -71,8 +78,10 @@ from cosim.system import (
 PARAMETER_SET = "scenario"
 #: The scenario's own components, written first.
 COMPONENTS = ("plant", "controller")
-#: The model name (and file stem) of the signal-source FMU.
+#: The model name (and file stem) of the signal-source FMU: the String-defined SignalSource
+#: (pythonfmu), or with native FMUs the sampled signal of resources/samples.csv.
 SOURCE_FMU = "SignalSource"
+SAMPLED_SOURCE_FMU = "SampledSignalNative"
 #: The output of a signal-source component.
 SOURCE_OUTPUT = "y"
 #: The ``type`` of every component: an FMU (SSP 1.0's default, which OMSimulator's Python API wants written).
@@ -136,15 +145,23 @@ def check_exportable(scenario: Scenario) -> None:
         )
 
 
+def source_fmu(scenario: Scenario) -> str:
+    """The model name of the signal sources of ``scenario``'s archive: SignalSource, or
+    SampledSignalNative where the scenario runs on the native FMUs (no Python in any FMU, and no
+    String parameter, which OMSimulator does not set)."""
+    return SAMPLED_SOURCE_FMU if scenario.fmu_kind == "native" else SOURCE_FMU
+
+
 def export_fmus(scenario: Scenario) -> list[str]:
     """The model names of the FMUs the archive of ``scenario`` holds (to build before exporting)."""
-    return [*fmus_needed([scenario]), *([SOURCE_FMU] if manipulated_inputs(scenario) else [])]
+    return [*fmus_needed([scenario]), *([source_fmu(scenario)] if manipulated_inputs(scenario) else [])]
 
 
 def fmu_sources(scenario: Scenario, fmu_dir: Path) -> dict[str, Path]:
-    """{component: built FMU file} of the scenario's plant, controller and signal sources."""
+    """{component: built FMU file} of the scenario's plant, controller and signal sources (for a
+    sampled source, the FMU as built, with no rows: :func:`pack_sources` makes each its own)."""
     kinds = {"plant": fmu_name(scenario, "plant"), "controller": fmu_name(scenario, scenario.controller.kind)}
-    kinds.update({source_component(*key): SOURCE_FMU for key in manipulated_inputs(scenario)})
+    kinds.update({source_component(*key): source_fmu(scenario) for key in manipulated_inputs(scenario)})
     sources = {name: fmu_dir / f"{model}.fmu" for name, model in kinds.items()}
     sources["plant"] = plant_fmu(scenario, fmu_dir)  # the user's robot, if the scenario has one
     for name, path in sources.items():
@@ -163,7 +180,7 @@ def scenario_parameters(
 ) -> dict[str, dict[str, float | str]]:
     """{component: {parameter: value}}: the plant's with ξ(0) (of ``plant_names``, the robot
     FMU's parameters, for a user's robot), the controller's, and each signal source's JSON
-    ``signals`` and ``events``."""
+    ``signals`` and ``events`` (SignalSource) or its ``column`` of the samples (SampledSignal)."""
     reference = make_reference(scenario.reference, scenario.controller.model)
     xi0 = initial_state(scenario, reference)
     params: dict[str, dict[str, float | str]] = {
@@ -175,10 +192,40 @@ def scenario_parameters(
         # torque until the next instant, so that its loop is the scenario's whatever the master's
         # order of calls (in a Jacobi master, one base step late)
         params["controller"]["sample_hold"] = 1
-    for (instance, variable), manipulator in sorted(scenario.manipulators().items()):
-        encoded = SignalSource.encode(list(manipulator.signals), list(manipulator.events))
-        params[source_component(instance, variable)] = dict(encoded)
+    for column, ((instance, variable), manipulator) in enumerate(sorted(scenario.manipulators().items()), 1):
+        if source_fmu(scenario) == SOURCE_FMU:
+            encoded = SignalSource.encode(list(manipulator.signals), list(manipulator.events))
+            params[source_component(instance, variable)] = dict(encoded)
+        else:  # the samples travel in the FMU's resources (pack_sources), a column per source
+            params[source_component(instance, variable)] = {"column": column}
     return params
+
+
+def source_table(scenario: Scenario) -> SampleTable:
+    """The samples of every manipulated input, a column per source component in the order of
+    :func:`manipulated_inputs` (cosim.export.sampled_signal.samples: the master's input
+    manipulators at every base step of the run)."""
+    manipulators = scenario.manipulators()
+    columns = {source_component(*key): (lambda t, m=manipulators[key]: m(t, None))
+               for key in manipulated_inputs(scenario)}
+    return samples(columns, scenario.step, scenario.stop_time)
+
+
+def pack_sources(scenario: Scenario, sources: Mapping[str, Path], folder: Path) -> dict[str, Path]:
+    """``sources`` with the sampled signal sources made one FMU in ``folder`` (the built FMU with
+    ``resources/samples.csv`` holding :func:`source_table`), which every source component runs
+    with its own ``column``. Other FMUs are left where they are."""
+    names = [source_component(*key) for key in manipulated_inputs(scenario)]
+    if source_fmu(scenario) != SAMPLED_SOURCE_FMU or not names:
+        return dict(sources)
+    template = sources[names[0]]
+    target = Path(folder) / template.name
+    with zipfile.ZipFile(template) as src, zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as dst:
+        for item in src.infolist():
+            if item.filename != f"resources/{SAMPLES_CSV}":
+                dst.writestr(item, src.read(item))
+        dst.writestr(f"resources/{SAMPLES_CSV}", source_table(scenario).text())
+    return {**sources, **dict.fromkeys(names, target)}
 
 
 def connectors_of(
@@ -258,6 +305,16 @@ def _add_connections(system: ET.Element, links: Sequence[Link]) -> None:
         )
 
 
+def string_starts(fmu: Path) -> dict[str, str]:
+    """{name: start} of the String variables of an FMU's model description. The export leaves
+    out a String parameter whose value is its start value: OMSimulator sets no String (its
+    importer logs an error for each) and every other tool starts from that value anyway."""
+    with zipfile.ZipFile(fmu) as zf:
+        root = ET.fromstring(zf.read("modelDescription.xml"))
+    return {sv.get("name", ""): child.get("start", "") for sv in root.iter("ScalarVariable")
+            for child in sv if child.tag == "String"}
+
+
 def system_structure(scenario: Scenario, sources: Mapping[str, Path]) -> ET.ElementTree:
     """The SystemStructure.ssd of ``scenario`` whose components run the FMU files ``sources``."""
     links = [*scenario.links, *source_links(scenario)]
@@ -271,7 +328,9 @@ def system_structure(scenario: Scenario, sources: Mapping[str, Path]) -> ET.Elem
     elements = ET.SubElement(system, _ssd("Elements"))
     for name, path in sources.items():
         component = _add_component(elements, name, f"resources/{path.name}", connectors[name])
-        add_parameter_set(component, PARAMETER_SET, parameters[name], fmu_variable_types(path), name)
+        starts = string_starts(path)
+        values = {k: v for k, v in parameters[name].items() if not (k in starts and v == starts[k])}
+        add_parameter_set(component, PARAMETER_SET, values, fmu_variable_types(path), name)
     _add_connections(system, links)
     step = system_step(scenario)
     _add_omsimulator_master(system, step)
@@ -290,11 +349,12 @@ def export_ssp(scenario: Scenario, fmu_dir: Path, out: Path) -> Path:
     Returns ``out``.
     """
     check_exportable(scenario)
-    sources = fmu_sources(scenario, Path(fmu_dir))
-    tree = system_structure(scenario, sources)
+    built = fmu_sources(scenario, Path(fmu_dir))
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="ssp_", dir=out.parent) as tmp:
+        sources = pack_sources(scenario, built, Path(tmp))
+        tree = system_structure(scenario, sources)
         ssd = Path(tmp) / "SystemStructure.ssd"
         tree.write(ssd, encoding="UTF-8", xml_declaration=True)
         partial = Path(tmp) / out.name
