@@ -1,6 +1,6 @@
 """The native FMUs in fmusim (the Modelica Reference-FMUs' simulator, a C host that nobody on this
-project wrote), under an environment of PATH alone: the robot and the controller give what fmpy
-gives in fmusim's order of calls, to the 16 digits fmusim writes (``%.16g``).
+project wrote), under an environment of PATH (/usr/bin:/bin) alone: the robot and the controller
+give what fmpy gives in fmusim's order of calls, to the 16 digits fmusim writes (``%.16g``).
 
 fmusim's co-simulation loop (``fmusim/FMI2CSSimulation.c``, ``FMI2CSSimulate``, v0.0.39): the
 inputs of t are set before ``fmi2DoStep(t, h)``, and the outputs read after it are recorded at

@@ -685,14 +685,15 @@ TABLE = '"time","a","b"\n0.0,0.0,1.5\n0.01,-2.5,1.5\n0.015,3.0,1e-300\n'
 BAD_TABLES = {
     "no header": "0.0,1.0\n", "a short row": '"time","a","b"\n0.0,1.0\n', "empty": "",
     "a line too long": '"time","a"\n' + "0" * 5000 + ",1.0\n", "a name unquoted": '"time",a\n',
-    "time going back": '"time","a"\n1.0,1.0\n0.5,2.0\n',
+    "time going back": '"time","a"\n1.0,1.0\n0.5,2.0\n', "not ASCII": '"time","\u00e9"\n',
+    "a NUL": '"time","a"\n0.0,1\0\n', "unterminated header": '"time","a', "not finite": '"time","a"\n0,1e999',
 }
 
 
 def cycle_resources(folder: Path, text: str = TABLE) -> dict[str, str]:
     """The environment of the cycle driver with a resource folder holding samples.csv ``text``."""
     folder.mkdir(parents=True, exist_ok=True)
-    (folder / "samples.csv").write_text(text)
+    (folder / "samples.csv").write_bytes(text.encode("utf-8"))
     return {"CYCLES_RESOURCES": folder.as_uri()}
 
 

@@ -1,5 +1,5 @@
 """The paper's run, disturbance included, exported as an SSP of the native FMUs and run in
-OMSimulator's command line with an environment of PATH alone: it follows the fmpy master's run
+OMSimulator's command line with an environment of PATH and HOME alone: it follows the fmpy master's run
 of the scenario to round-off, and OMSimulator reports no error on the archive.
 
 Skipped, with the reason, where there is no OMSimulator (``$OMSIMULATOR``, or ``OMSimulator`` on

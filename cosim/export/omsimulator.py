@@ -6,8 +6,9 @@ says how) and name the binary in ``$OMSIMULATOR`` or put ``OMSimulator`` on the 
 tests and by anyone who wants to check an export against this project's master.
 
 :func:`run_omsimulator` runs ``OMSimulator --stopTime=T --resultFile=result.mat SSP`` in a
-folder of its own, with an environment of ``PATH`` alone (no Python variable: the native FMUs
-need none), and :func:`read_mat` reads the result: OpenModelica's MAT v4 ``binTrans`` layout
+folder of its own, with an environment of ``PATH`` (the binary's folder, /usr/bin, /bin) and
+``HOME`` (that folder) alone: no Python variable, which the native FMUs do not need, and
+:func:`read_mat` reads the result: OpenModelica's MAT v4 ``binTrans`` layout
 (``name``, ``dataInfo``, ``data_1`` for parameters, ``data_2`` for the signals over time).
 OMSimulator writes a row before and a row after the exchange at each communication point;
 :func:`read_mat` keeps the last row of each time. Its CSV has 12 significant digits; the MAT file
@@ -63,7 +64,7 @@ def run_omsimulator(ssp: Path, stop: float, folder: Path) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     result = folder / "result.mat"
     done = subprocess.run(
-        [str(exe), f"--stopTime={stop!r}", f"--resultFile={result.name}", "--tempDir=tmp",
+        [str(exe), f"--stopTime={float(stop)!r}", f"--resultFile={result.name}", "--tempDir=tmp",
          str(Path(ssp).resolve())],
         cwd=folder, capture_output=True, text=True, timeout=TIMEOUT,
         env={"PATH": f"{exe.parent}{os.pathsep}/usr/bin:/bin", "HOME": str(folder)},

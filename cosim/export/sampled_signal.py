@@ -14,8 +14,18 @@ input::
 one row per change: the values that the Python master's input manipulators
 (:class:`cosim.master.manipulators.InputManipulator`) give the inputs at the communication
 points ``n·h`` of the scenario's base step h, n = 0 … round(stop/h), written where any differs
-from the row before (:func:`samples`). Times strictly increase, values are finite, every
-number is written as Python's ``repr`` (which C's ``strtod`` reads back to the same double).
+from the row before (:func:`samples`). Every number is written as Python's ``repr`` (which
+C's ``strtod`` reads back to the same double, in any locale: the C twin turns the '.' into the
+locale's decimal point first). The grammar, which both twins hold to, accepting and refusing
+the same files:
+
+* ASCII text without NUL bytes; lines end with LF or CR LF (the last one may have neither);
+  an empty line is skipped;
+* line 1 is ``"time"`` and then, for each of k ≥ 1 columns, ``,"name"``, a name of at least one
+  printable ASCII character other than ``"`` and ``,``; nothing else, no spaces around;
+* every other line holds 1 + k numbers separated by single commas, no spaces: each
+  ``[+-]?(d+(.d*)?|.d+)([eE][+-]?d+)?`` (decimal digits d), at most :data:`MAX_NUMBER`
+  characters, finite as a double; the times strictly increase.
 All the sources of an archive are one FMU file with one table: a component picks its column
 with the parameter ``column`` (1 for the first value column). One file, not one per source,
 because hosts may share one extraction among FMUs of one GUID (libcosim does).
@@ -38,6 +48,7 @@ from __future__ import annotations
 
 import bisect
 import math
+import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -51,6 +62,12 @@ from plant_models.timing import same_instant
 
 #: The resource file of the samples.
 SAMPLES_CSV = "samples.csv"
+#: The longest number of a row [characters] (Python's repr of a double has at most 24).
+MAX_NUMBER = 64
+#: A number and the header of the grammar (module docstring).
+_NUMBER = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+_NAME = r'"[\x20\x21\x23-\x2b\x2d-\x7e]+"'
+_HEADER = re.compile(rf'"time"(?:,{_NAME})+')
 #: The unit written for ``y``: none, since one FMU drives inputs in N or N·m alike.
 NO_UNIT = ""
 
@@ -121,33 +138,37 @@ def samples(columns: Mapping[str, Callable[[float], float]], step: float, stop_t
 
 
 def read_samples(path: Path) -> SampleTable:
-    """The table of a ``samples.csv`` file.
+    """The table of a ``samples.csv`` file, by the grammar of the module docstring.
 
     Raises:
-        ValueError: naming the file and the line, for a header that is not ``"time",`` and
-            quoted names, a row that is not as many numbers, a time that does not increase or a
-            number that is not finite.
+        ValueError: naming the file and the line (the messages of the C twin): text that is not
+            ASCII, a header that is not ``"time"`` and quoted names, a row that is not 1 + k
+            numbers of the grammar, a number that is not finite, a time that does not increase.
         OSError: the file cannot be read.
     """
-    lines = path.read_text(encoding="utf-8").splitlines()
-    head = lines[0].strip().split(",") if lines else []
-    names = tuple(h[1:-1] for h in head[1:])
-    if len(head) < 2 or head[0] != '"time"' or not all(len(h) > 2 and h[0] == h[-1] == '"' for h in head[1:]):
-        raise ValueError(f'{path}: line 1: expected the header "time" and the quoted names of the columns')
+    data = path.read_bytes()
+    bad = next((i for i, byte in enumerate(data) if byte > 0x7F or byte == 0), None)
+    if bad is not None:
+        at = data.count(b"\n", 0, bad) + 1
+        raise ValueError(f"{path}: line {at}: not ASCII")
+    lines = [line.removesuffix("\r") for line in data.decode("ascii").split("\n")]
+    if not _HEADER.fullmatch(lines[0]):
+        raise ValueError(f'{path}: line 1: expected the header "time","<name>",... '
+                         "(names of printable ASCII but quotes and commas)")
+    names = tuple(name[1:-1] for name in lines[0].split(",")[1:])
     times: list[float] = []
     rows: list[tuple[float, ...]] = []
     for number, line in enumerate(lines[1:], start=2):
-        if not line.strip():
+        if not line:
             continue
         fields = line.split(",")
-        try:
-            if len(fields) != len(head):
-                raise ValueError
-            t, *row = (float(f) for f in fields)
-        except ValueError:
-            raise ValueError(f"{path}: line {number}: expected {len(head)} numbers, got {line!r}") from None
+        if len(fields) != len(names) + 1 or not all(
+            len(f) <= MAX_NUMBER and _NUMBER.fullmatch(f) for f in fields
+        ):
+            raise ValueError(f"{path}: line {number}: expected {len(names) + 1} numbers separated by commas")
+        t, *row = (float(f) for f in fields)
         if not (math.isfinite(t) and all(math.isfinite(v) for v in row)):
-            raise ValueError(f"{path}: line {number}: times and values must be finite, got {line!r}")
+            raise ValueError(f"{path}: line {number}: a number is not finite")
         if times and not t > times[-1]:
             raise ValueError(f"{path}: line {number}: time {t!r} does not come after {times[-1]!r}")
         times.append(t)

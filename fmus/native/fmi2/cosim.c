@@ -36,30 +36,48 @@ static int hex_digit(char c) {
 }
 
 /* The local folder of a resource location, a file URI ("file:///C:/f", "file:/f",
- * "file://localhost/f", with %XX escapes); NULL for none, another scheme or no memory. */
-static char *resource_folder(const char *uri) {
+ * "file://localhost/f", the scheme in any case, with %XX escapes), into *folder (NULL where uri
+ * is none of these: another scheme, another host, an empty path, a query or fragment, an
+ * escaped NUL). 0, or 1 for no memory. */
+static int resource_folder(const char *uri, char **folder) {
     const char *p;
     char *out;
     size_t i = 0;
-    if (uri == NULL || strncmp(uri, "file:", 5) != 0) {
-        return NULL;
+    *folder = NULL;
+    if (uri == NULL || strlen(uri) < 5) {
+        return 0;
     }
+    for (i = 0; i < 5; ++i) {
+        if (i < 4 ? (char)(uri[i] | 0x20) != "file"[i] : uri[i] != ':') { /* "file:" in any case */
+            return 0;
+        }
+    }
+    i = 0;
     p = uri + 5;
     if (strncmp(p, "//localhost/", 12) == 0) {
         p += 11;
     } else if (strncmp(p, "///", 3) == 0) {
         p += 2;
+    } else if (strncmp(p, "//", 2) == 0) {
+        return 0; /* another host */
     }
     if (p[0] == '/' && p[1] != '\0' && p[2] == ':') {
         p += 1; /* /C:/... on Windows */
     }
+    if (*p == '\0' || strpbrk(p, "?#") != NULL) {
+        return 0;
+    }
     out = (char *)malloc(strlen(p) + 1);
     if (out == NULL) {
-        return NULL;
+        return 1;
     }
     while (*p != '\0') {
         int high = p[0] == '%' ? hex_digit(p[1]) : -1, low = high >= 0 ? hex_digit(p[2]) : -1;
         if (low >= 0) {
+            if (high == 0 && low == 0) { /* an escaped NUL */
+                free(out);
+                return 0;
+            }
             out[i++] = (char)(16 * high + low);
             p += 3;
         } else {
@@ -67,7 +85,8 @@ static char *resource_folder(const char *uri) {
         }
     }
     out[i] = '\0';
-    return out;
+    *folder = out;
+    return 0;
 }
 
 int fmu_same_instant(double a, double b) {
@@ -242,6 +261,7 @@ static void free_instance(fmu_instance *inst) {
     free(inst->fault);
     free(inst->name);
     free(inst->resources);
+    free(inst->resource_location);
     free(inst);
 }
 
@@ -332,11 +352,13 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
             return NULL;
         }
     }
-    inst->resources = resource_folder(fmuResourceLocation);
-    if (fmuResourceLocation != NULL && strncmp(fmuResourceLocation, "file:", 5) == 0 && inst->resources == NULL) {
-        early_log(logger, env, name, "out of memory");
-        free_instance(inst);
-        return NULL;
+    if (fmuResourceLocation != NULL && fmuResourceLocation[0] != '\0') {
+        inst->resource_location = copy_text(fmuResourceLocation);
+        if (inst->resource_location == NULL || resource_folder(fmuResourceLocation, &inst->resources) != 0) {
+            early_log(logger, env, name, "out of memory");
+            free_instance(inst);
+            return NULL;
+        }
     }
     restart_values(inst);
     inst->phase = FMU_INSTANTIATED;

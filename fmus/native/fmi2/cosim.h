@@ -108,7 +108,8 @@ struct fmu_instance {
     char *fault;                 /* why steps are discarded; NULL: none */
     double *value;               /* Real and Integer values by value reference */
     char **text;                 /* String values by value reference (NULL for other types) */
-    char *resources;             /* the local folder of fmuResourceLocation (a file URI); NULL: none */
+    char *resource_location;     /* fmuResourceLocation as given; NULL: none (or empty) */
+    char *resources;             /* its local folder, if it is a file URI of one; else NULL */
     void *model;                 /* the model's data */
 };
 

@@ -1,20 +1,24 @@
 /* The native sampled-signal FMU: disturbances as a table of samples, the C twin of
- * cosim/export/sampled_signal.py (SampledSignal), whose docstring states the format and the
- * semantics; the variables (the output y, the Integer parameter column) are the twin's, from
- * fmu_variables.h.
+ * cosim/export/sampled_signal.py (SampledSignal), whose docstring states the format, its
+ * grammar and the semantics; the variables (the output y, the Integer parameter column) are the
+ * twin's, from fmu_variables.h.
  *
- * At fmi2Instantiate the table is read from <resources>/samples.csv: the header "time" and the
- * quoted names of k ≥ 1 columns, then rows of 1 + k numbers with strictly increasing times,
- * all finite (strtod reads Python's repr back to the same double). A missing or malformed file
- * fails the instantiation with a message naming the file and the line; an instance given no
- * resource location has an empty table of one column (y = 0). A column beyond k is refused at
- * fmi2ExitInitializationMode. y at a communication point t is the column's value in the last
- * row at or before t (within round-off, fmu_same_instant), 0 before the first row; the clock of
- * the communication points is t0 + n·h, counted anew after a step of another size or from
- * another time.
+ * At fmi2Instantiate the table is read from <resources>/samples.csv by the twin's grammar: the
+ * header "time" and the quoted names of k ≥ 1 columns, then rows of 1 + k decimal numbers with
+ * strictly increasing times, all finite. A number is read by strtod with the '.' turned into the
+ * locale's decimal point, so that a host that set another LC_NUMERIC reads Python's repr back to
+ * the same double. A missing or malformed file fails the instantiation with the twin's message
+ * naming the file and the line; a resource location that is not a file URI fails it too; an
+ * instance given no resource location has an empty table of one column (y = 0). A column beyond
+ * k is refused at fmi2ExitInitializationMode. y at a communication point t is the column's value
+ * in the last row at or before t (within round-off, fmu_same_instant), 0 before the first row;
+ * the clock of the communication points is t0 + n·h, counted anew after a step of another size
+ * or from another time.
  */
 #include <errno.h>
+#include <locale.h>
 #include <math.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -23,7 +27,7 @@
 #include "fmu_variables.h"
 
 #define SAMPLES_CSV "samples.csv"
-#define MAX_LINE 4096
+#define MAX_NUMBER 64  /* characters of a number (the twin's MAX_NUMBER) */
 
 typedef struct {
     size_t n, k;        /* rows, value columns */
@@ -35,106 +39,202 @@ typedef struct {
 
 static const fmu_variable VARIABLES[] = FMU_VARIABLE_TABLE;
 
-/* One row of 1 + k numbers "t,y1,...,yk" of line into t, y (k,): 0, or 1 if it is not. */
-static int parse_row(const char *line, size_t k, double *t, double *y) {
-    char *end;
-    size_t j;
-    *t = strtod(line, &end);
-    if (end == line || !isfinite(*t)) {
-        return 1;
+static int is_digit(char c) { return c >= '0' && c <= '9'; }
+
+/* A number of the grammar, [+-]?(d+(.d*)?|.d+)([eE][+-]?d+)?, at s (before end): its length, or
+ * 0 if there is none there or it is longer than MAX_NUMBER. */
+static size_t number_length(const char *s, const char *end) {
+    const char *p = s;
+    size_t digits = 0;
+    if (p < end && (*p == '+' || *p == '-')) ++p;
+    while (p < end && is_digit(*p)) ++p, ++digits;
+    if (p < end && *p == '.') {
+        ++p;
+        while (p < end && is_digit(*p)) ++p, ++digits;
     }
-    for (j = 0; j < k; ++j) {
-        if (*end != ',') {
-            return 1;
-        }
-        line = end + 1;
-        y[j] = strtod(line, &end);
-        if (end == line || !isfinite(y[j])) {
-            return 1;
-        }
+    if (digits == 0) return 0;
+    if (p < end && (*p == 'e' || *p == 'E')) {
+        const char *q = p + 1;
+        if (q < end && (*q == '+' || *q == '-')) ++q;
+        if (!(q < end && is_digit(*q))) return 0;
+        while (q < end && is_digit(*q)) ++q;
+        p = q;
     }
-    while (*end == ' ' || *end == '\r' || *end == '\n') {
-        ++end;
-    }
-    return *end != '\0';
+    return (size_t)(p - s) <= MAX_NUMBER ? (size_t)(p - s) : 0;
 }
 
-/* The number of value columns of a header line ("time","a","b": 2), or 0 if it is not one. */
-static size_t header_columns(const char *line) {
+/* The double of a number of length n at s (number_length), read in any locale */
+static double read_number(const char *s, size_t n) {
+    char buf[MAX_NUMBER + 1];
+    const char *point = localeconv()->decimal_point;
+    size_t i;
+    for (i = 0; i < n; ++i) buf[i] = (s[i] == '.' && point != NULL && point[0] != '\0') ? point[0] : s[i];
+    buf[n] = '\0';
+    return strtod(buf, NULL);
+}
+
+/* One row of 1 + k numbers separated by commas, exactly filling [s, end): into t and y (k,).
+ * 0; 1 if it is not such a row; 2 if a number is not finite. */
+static int parse_row(const char *s, const char *end, size_t k, double *t, double *y) {
+    size_t j, n;
+    int infinite = 0;
+    for (j = 0; j <= k; ++j) {
+        double v;
+        if (j > 0) {
+            if (s >= end || *s != ',') return 1;
+            ++s;
+        }
+        n = number_length(s, end);
+        if (n == 0) return 1;
+        v = read_number(s, n);
+        infinite |= !isfinite(v);
+        if (j == 0) *t = v;
+        else y[j - 1] = v;
+        s += n;
+    }
+    return s != end ? 1 : (infinite ? 2 : 0);
+}
+
+/* The number of value columns of the header [s, end) ("time","a","b": 2), or 0 if it is not one:
+ * names of printable ASCII but '"' and ','. */
+static size_t header_columns(const char *s, const char *end) {
     size_t k = 0;
-    const char *p;
-    if (strncmp(line, "\"time\"", 6) != 0) {
-        return 0;
-    }
-    p = line + 6;
-    while (*p == ',') {
-        const char *close;
-        if (p[1] != '"') {
-            return 0;
-        }
-        close = strchr(p + 2, '"');
-        if (close == NULL || close == p + 2) {
-            return 0;
-        }
+    if ((size_t)(end - s) < 6 || strncmp(s, "\"time\"", 6) != 0) return 0;
+    s += 6;
+    while (s < end) {
+        const char *p;
+        if (*s != ',' || s + 1 >= end || s[1] != '"') return 0;
+        for (p = s + 2; p < end && *p != '"'; ++p)
+            if (*p < 0x20 || *p > 0x7e || *p == ',') return 0;
+        if (p >= end || p == s + 2) return 0;
         ++k;
-        p = close + 1;
+        s = p + 1;
     }
-    while (*p == ' ' || *p == '\r' || *p == '\n') {
-        ++p;
+    return k;
+}
+
+/* The whole of file f, NUL-terminated, into *text (its length *len): 0, or 1 (no memory or a
+ * read error: errno says which). */
+static int slurp(FILE *f, char **text, size_t *len) {
+    size_t cap = 4096, n = 0;
+    char *buf = (char *)malloc(cap);
+    if (buf == NULL) return 1;
+    for (;;) {
+        size_t got = fread(buf + n, 1, cap - 1 - n, f);
+        n += got;
+        if (n < cap - 1) break;
+        if (cap > SIZE_MAX / 2) {
+            free(buf);
+            return 1;
+        }
+        {
+            char *bigger = (char *)realloc(buf, 2 * cap);
+            if (bigger == NULL) {
+                free(buf);
+                return 1;
+            }
+            buf = bigger;
+            cap *= 2;
+        }
     }
-    return *p == '\0' ? k : 0;
+    if (ferror(f)) {
+        free(buf);
+        return 1;
+    }
+    buf[n] = '\0';
+    *text = buf;
+    *len = n;
+    return 0;
+}
+
+static int add_row(table *tab, size_t *cap, double t, const double *row) {
+    size_t j;
+    if (tab->n == *cap) {
+        size_t bigger = *cap ? 2 * *cap : 64;
+        double *nt, *ny;
+        if (*cap > SIZE_MAX / 2 || bigger > SIZE_MAX / sizeof(double) / tab->k) return 1;
+        nt = (double *)realloc(tab->t, bigger * sizeof(double));
+        if (nt == NULL) return 1;
+        tab->t = nt;
+        ny = (double *)realloc(tab->y, bigger * tab->k * sizeof(double));
+        if (ny == NULL) return 1;
+        tab->y = ny;
+        *cap = bigger;
+    }
+    tab->t[tab->n] = t;
+    for (j = 0; j < tab->k; ++j) tab->y[tab->n * tab->k + j] = row[j];
+    tab->n++;
+    return 0;
 }
 
 static int read_table(table *tab, const char *folder, char *msg) {
-    size_t cap = 0, len = strlen(folder);
-    char *path = (char *)malloc(len + sizeof SAMPLES_CSV + 1), *line = (char *)malloc(MAX_LINE);
+    size_t cap = 0, len = strlen(folder), size = 0, i;
+    char *path = (char *)malloc(len + sizeof SAMPLES_CSV + 1), *text = NULL;
+    const char *line, *stop;
     double *row = NULL;
     FILE *f = NULL;
     long number = 0;
     int status = 1;
-    if (path == NULL || line == NULL) {
+    if (path == NULL) {
         snprintf(msg, FMU_MSG_LEN, "out of memory");
         goto done;
     }
     memcpy(path, folder, len);
-    if (len == 0 || path[len - 1] != '/') {
-        path[len++] = '/';
-    }
+    if (len == 0 || path[len - 1] != '/') path[len++] = '/';
     memcpy(path + len, SAMPLES_CSV, sizeof SAMPLES_CSV);
-    f = fopen(path, "r");
+    f = fopen(path, "rb");
     if (f == NULL) {
         snprintf(msg, FMU_MSG_LEN, "%s: cannot be read (%s): the samples of the signals are this resource",
                  path, strerror(errno));
         goto done;
     }
-    while (fgets(line, MAX_LINE, f) != NULL) {
-        double t;
-        size_t n = strlen(line), j;
-        ++number;
-        if (n == MAX_LINE - 1 && line[n - 1] != '\n' && !feof(f)) {
-            snprintf(msg, FMU_MSG_LEN, "%s: line %ld: longer than %d characters", path, number, MAX_LINE - 2);
+    if (slurp(f, &text, &size)) {
+        snprintf(msg, FMU_MSG_LEN, "%s: cannot be read (%s)", path, errno ? strerror(errno) : "out of memory");
+        goto done;
+    }
+    for (i = 0; i < size; ++i) { /* ASCII only; the line of the first other byte */
+        if ((unsigned char)text[i] > 0x7f || text[i] == '\0') {
+            long at = 1;
+            size_t j;
+            for (j = 0; j < i; ++j) at += text[j] == '\n';
+            snprintf(msg, FMU_MSG_LEN, "%s: line %ld: not ASCII", path, at);
             goto done;
         }
+    }
+    for (line = text; number == 0 || line < text + size; line = stop + 1) {
+        const char *end;
+        double t;
+        int bad;
+        stop = memchr(line, '\n', (size_t)(text + size - line));
+        if (stop == NULL) stop = text + size;
+        end = (stop > line && stop[-1] == '\r') ? stop - 1 : stop;
+        ++number;
         if (number == 1) {
-            tab->k = header_columns(line);
-            row = tab->k ? (double *)malloc(tab->k * sizeof(double)) : NULL;
+            tab->k = header_columns(line, end);
             if (tab->k == 0) {
-                snprintf(msg, FMU_MSG_LEN,
-                         "%s: line 1: expected the header \"time\" and the quoted names of the columns", path);
+                snprintf(msg, FMU_MSG_LEN, "%s: line 1: expected the header \"time\",\"<name>\",... "
+                         "(names of printable ASCII but quotes and commas)", path);
                 goto done;
             }
+            row = (double *)malloc(tab->k * sizeof(double));
             if (row == NULL) {
                 snprintf(msg, FMU_MSG_LEN, "out of memory");
                 goto done;
             }
+            if (stop >= text + size) break;
             continue;
         }
-        if (strspn(line, " \r\n") == n) {
-            continue; /* a blank line */
+        if (end == line) { /* a blank line */
+            if (stop >= text + size) break;
+            continue;
         }
-        if (parse_row(line, tab->k, &t, row)) {
-            snprintf(msg, FMU_MSG_LEN, "%s: line %ld: expected %lu finite numbers", path, number,
-                     (unsigned long)(tab->k + 1));
+        bad = parse_row(line, end, tab->k, &t, row);
+        if (bad) {
+            if (bad == 1)
+                snprintf(msg, FMU_MSG_LEN, "%s: line %ld: expected %lu numbers separated by commas", path, number,
+                         (unsigned long)(tab->k + 1));
+            else
+                snprintf(msg, FMU_MSG_LEN, "%s: line %ld: a number is not finite", path, number);
             goto done;
         }
         if (tab->n > 0 && !(t > tab->t[tab->n - 1])) {
@@ -142,44 +242,17 @@ static int read_table(table *tab, const char *folder, char *msg) {
                      tab->t[tab->n - 1]);
             goto done;
         }
-        if (tab->n == cap) {
-            size_t bigger = cap ? 2 * cap : 64;
-            double *nt = (double *)realloc(tab->t, bigger * sizeof(double)), *ny;
-            if (nt == NULL) {
-                snprintf(msg, FMU_MSG_LEN, "out of memory");
-                goto done;
-            }
-            tab->t = nt;
-            ny = (double *)realloc(tab->y, bigger * tab->k * sizeof(double));
-            if (ny == NULL) {
-                snprintf(msg, FMU_MSG_LEN, "out of memory");
-                goto done;
-            }
-            tab->y = ny;
-            cap = bigger;
+        if (add_row(tab, &cap, t, row)) {
+            snprintf(msg, FMU_MSG_LEN, "out of memory");
+            goto done;
         }
-        tab->t[tab->n] = t;
-        for (j = 0; j < tab->k; ++j) {
-            tab->y[tab->n * tab->k + j] = row[j];
-        }
-        tab->n++;
-    }
-    if (ferror(f)) {
-        snprintf(msg, FMU_MSG_LEN, "%s: read error", path);
-        goto done;
-    }
-    if (number == 0) {
-        snprintf(msg, FMU_MSG_LEN, "%s: line 1: expected the header \"time\" and the quoted names of the columns",
-                 path);
-        goto done;
+        if (stop >= text + size) break;
     }
     status = 0;
 done:
-    if (f != NULL) {
-        fclose(f);
-    }
+    if (f != NULL) fclose(f);
+    free(text);
     free(row);
-    free(line);
     free(path);
     return status;
 }
@@ -220,7 +293,13 @@ static int create(fmu_instance *inst, char *msg) {
         snprintf(msg, FMU_MSG_LEN, "out of memory");
         return 1;
     }
-    tab->k = 1; /* no resources: an empty table of one column */
+    tab->k = 1; /* no resource location: an empty table of one column */
+    if (inst->resources == NULL && inst->resource_location != NULL) {
+        snprintf(msg, FMU_MSG_LEN, "the resource location %.200s is not a file URI of a local folder: "
+                 "the samples of the signals are its samples.csv", inst->resource_location);
+        destroy(inst);
+        return 1;
+    }
     if (inst->resources != NULL && read_table(tab, inst->resources, msg) != 0) {
         destroy(inst);
         return 1;
