@@ -1,7 +1,8 @@
 """The scenario for other tools: an SSP archive (``ssp``), an OSP system structure (``osp``),
-the FMI cross-check layout (``crosscheck``), runners of the Ecos simulator (``ecos``) and of
-libcosim (``libcosim``), and the signal-source FMU that carries a scenario's disturbances
-(``signal_source``).
+the FMI cross-check layout (``crosscheck``), runners of the Ecos simulator (``ecos``), of
+libcosim (``libcosim``) and of OMSimulator (``omsimulator``), and the signal-source FMUs that
+carry a scenario's disturbances: by JSON (``signal_source``) or as a table for the native
+exports (``sampled_signal``), both on one clock of communication points (``clock``).
 
 May import: ``cosim.master``, ``cosim.scenario``, ``cosim.results`` and the top level of
 ``cosim`` (engine, system, run, fmu_build).
