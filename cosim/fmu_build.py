@@ -276,7 +276,9 @@ def finish_model_description(xml: bytes, units: dict[str, str], declared: Mappin
                       {k: str(v) for k, v in UNITS[unit].items()})
     children = list(root)
     if used:  # the schema wants at least one Unit in a UnitDefinitions
-        root.insert(children.index(root.find("CoSimulation")) + 1, unit_defs)  # schema order
+        cosimulation = root.find("CoSimulation")
+        assert cosimulation is not None
+        root.insert(children.index(cosimulation) + 1, unit_defs)  # schema order
     structure = root.find("ModelStructure")
     assert structure is not None
     listed = [int(u.get("index", "0")) for u in structure.iter("Unknown")]
@@ -312,8 +314,8 @@ def build_one(
         vendor(stage, package)
         (stage / "requirements.txt").write_text("\n".join(spec.requirements) + "\n")
         # files of the FMU's resources/ besides the packages: the class's resource_files {name: text}
-        data = dict(getattr(getattr(importlib.import_module(spec.module), spec.name), "resource_files", {}))
-        for name, text in data.items():
+        extra = dict(getattr(getattr(importlib.import_module(spec.module), spec.name), "resource_files", {}))
+        for name, text in extra.items():
             (stage / name).write_text(text, encoding="utf-8")
         script = stage / f"{spec.name}.py"
         texts = {name: value for name, value in (starts or {}).items() if isinstance(value, str)}
@@ -326,7 +328,7 @@ def build_one(
         try:
             built = FmuBuilder.build_FMU(
                 script, dest=raw / target.name, project_files=[stage / package, stage / "requirements.txt",
-                                                                  *(stage / name for name in data)],
+                                                                  *(stage / name for name in extra)],
                 canGetAndSetFMUstate=True, canSerializeFMUstate=True,
             )
             module = importlib.import_module(f"{package}.{spec.module}")

@@ -12,7 +12,9 @@ than ``tau_max``: a torque beyond it is clipped and the ``status`` says so.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -113,17 +115,17 @@ class MovingHorizonHinf:
             "gamma": self.gamma, "eps": self.eps, "sample_status": self.sample_status,
         }
 
-    def set_state(self, state: dict[str, object]) -> None:
+    def set_state(self, state: Mapping[str, Any]) -> None:
         """Restore a state from :meth:`get_state`."""
-        self.k = int(state["k"])  # type: ignore[arg-type]
-        self.last_t = float(state["last_t"])  # type: ignore[arg-type]
+        self.k = int(state["k"])
+        self.last_t = float(state["last_t"])
         self.K = np.array(state["K"], dtype=float)
         self.P = None if state["P"] is None else np.array(state["P"], dtype=float)
-        self.p = float(state["p"])  # type: ignore[arg-type]
-        self.p0 = float(state["p0"])  # type: ignore[arg-type]
-        self.gamma = float(state["gamma"])  # type: ignore[arg-type]
-        self.eps = float(state["eps"])  # type: ignore[arg-type]
-        self.sample_status = int(state["sample_status"])  # type: ignore[arg-type]
+        self.p = float(state["p"])
+        self.p0 = float(state["p0"])
+        self.gamma = float(state["gamma"])
+        self.eps = float(state["eps"])
+        self.sample_status = int(state["sample_status"])
         self.records = []
 
     # -- timing --------------------------------------------------------------
@@ -280,6 +282,7 @@ class MovingHorizonHinf:
                 first = True
                 status |= Status.RESTARTED
         if accepted is not None:
+            assert accepted.Q is not None and accepted.Y is not None  # an accepted point has both
             Q_inv = gauss_jordan_inverse(accepted.Q)  # as the native core: the same bits of P_k
             self.K = matmul(accepted.Y, Q_inv)  # K_k = Y_k Q_k⁻¹
             if first:  # S2: P_0 = Q_0⁻¹, p_0 = x_eᵀ P_0 x_e

@@ -11,7 +11,8 @@ restored and it is evaluated again, so its outputs always belong to the inputs s
 from __future__ import annotations
 
 import math
-from typing import Any
+from collections.abc import Callable
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -24,6 +25,14 @@ from references.library import from_json
 
 #: The parameters that define the reference ξ_d(t): the eight's, or the JSON definition.
 REFERENCE_PARAMETERS = ("a1", "a2", "a3", "reference")
+
+
+class StatefulController(Controller, Protocol):
+    """A controller whose whole state can be taken and put back (the FMU state, the roll-back)."""
+
+    def get_state(self) -> Any: ...
+
+    def set_state(self, state: Any) -> None: ...
 
 
 class ControllerSlave(GuardedSlave):
@@ -55,7 +64,7 @@ class ControllerSlave(GuardedSlave):
         self.add_output("tau2", lambda: float(self.output.tau[1]), "N.m", "commanded torque of wheel 2")
         for i, (name, unit, text) in enumerate(zip(STATE_NAMES, STATE_UNITS, STATE_TEXT, strict=True)):
             self.add_output(  # ξ_d(t) of (33): the reference's parameters only (u_d needs the model)
-                f"{name}_d", lambda i=i: float(self.output.xi_d[i]), unit, f"reference {text}",
+                f"{name}_d", self._reference_reader(i), unit, f"reference {text}",
                 depends_on=(), set_by=REFERENCE_PARAMETERS,
             )
         self.add_integer_output(
@@ -85,7 +94,7 @@ class ControllerSlave(GuardedSlave):
             lambda: int(self.output.iterations),
             "solver iterations at this point, summed over its LMI solves",
         )
-        self._controller: Controller | None = None
+        self._controller: StatefulController | None = None
         self._output: ControllerOutput | None = None
         self._eval_time = -math.inf
         self._eval_inputs: tuple[float, ...] = ()
@@ -107,6 +116,10 @@ class ControllerSlave(GuardedSlave):
         v = self.values
         return EightReference(self.model(), v["a1"], v["a2"], v["a3"])
 
+    def _reference_reader(self, i: int) -> Callable[[], float]:
+        """The getter of entry ``i`` of ξ_d."""
+        return lambda: float(self.output.xi_d[i])
+
     def _check_reference(self, text: str) -> str | None:
         if not text:
             return None
@@ -116,11 +129,11 @@ class ControllerSlave(GuardedSlave):
             return f"not a reference definition: {err}"
         return None
 
-    def make_controller(self) -> Controller:
+    def make_controller(self) -> StatefulController:
         raise NotImplementedError
 
     @property
-    def controller(self) -> Controller:
+    def controller(self) -> StatefulController:
         if self._controller is None:
             self._controller = self.make_controller()
         return self._controller

@@ -86,7 +86,7 @@ class MHHinfController(ControllerSlave):
             q1=v["q1"],
             q2=v["q2"],
             tau_max=v["tau_max"],
-            c_weights=tuple(v[f"c{j}"] for j in range(1, 6)),
+            c_weights=(v["c1"], v["c2"], v["c3"], v["c4"], v["c5"]),
             umax_grid=int(v["umax_grid"]),
             lmi_margin=v["lmi_margin"],
             eps_margin=v["eps_margin"],

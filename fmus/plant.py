@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -49,13 +50,13 @@ class WMRPlant(GuardedSlave):
         self.add_input("w2", 0.0, "N.m", "disturbance torque about the vertical axis")
         for i, (name, unit, text) in enumerate(zip(STATE_NAMES, STATE_UNITS, STATE_TEXT, strict=True)):
             self.add_output(  # the state: ξ(0) in initialisation mode, no input at any instant
-                name, lambda i=i: (self._outputs or self.outputs())[i], unit, text,
+                name, self._output_reader(i), unit, text,
                 depends_on=(), set_by=(f"{name}0",),
             )
         for j in (1, 2):
             self.add_output(
                 f"tau{j}_applied",
-                lambda j=j: (self._outputs or self.outputs())[4 + j],
+                self._output_reader(4 + j),
                 "N.m",
                 f"torque of wheel {j} after saturation",
                 depends_on=(f"tau{j}",),
@@ -76,6 +77,10 @@ class WMRPlant(GuardedSlave):
             xi0 = [self.values[f"{name}0"] for name in STATE_NAMES]
             self._robot = Robot(self.parameters_now(), xi0, self.values["integration_step"])
         return self._robot
+
+    def _output_reader(self, i: int) -> Callable[[], float]:
+        """The getter of output ``i`` of :meth:`outputs`."""
+        return lambda: (self._outputs or self.outputs())[i]
 
     def outputs(self) -> list[float]:
         """The outputs x, y, phi, v, omega, tau1_applied, tau2_applied, computed once after each

@@ -93,12 +93,13 @@ def exporting_tool(fmu: Path) -> tuple[str, str]:
     return (name, version) if name and version else (tool.replace(" ", "_"), "unknown")
 
 
-def start_values(scenario: Scenario) -> dict[str, dict[str, float]]:
+def start_values(scenario: Scenario) -> dict[str, dict[str, float | str]]:
     """{model name: {parameter: value}}: the scenario's values the FMUs are built with."""
     reference = make_reference(scenario.reference, scenario.controller.model)
     xi0 = initial_state(scenario, reference)
+    plant: dict[str, float | str] = dict(plant_parameters(scenario, xi0))
     return {
-        FMU_NAMES["plant"]: plant_parameters(scenario, xi0),
+        FMU_NAMES["plant"]: plant,
         FMU_NAMES[scenario.controller.kind]: controller_parameters(scenario),
     }
 

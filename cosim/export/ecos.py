@@ -46,7 +46,7 @@ import tempfile
 import warnings
 import xml.etree.ElementTree as ET
 import zipfile
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -196,11 +196,11 @@ def fmu_variable_types(fmu: Path) -> dict[str, str]:
     """name -> 'Real'|'Integer'|'Boolean'|'String'|'Enumeration' from an FMI 2 modelDescription.xml."""
     with zipfile.ZipFile(fmu) as zf:
         root = ET.fromstring(zf.read("modelDescription.xml"))
-    types = {}
+    types: dict[str, str] = {}
     for sv in root.iter("ScalarVariable"):
         for child in sv:
             if child.tag in ("Real", "Integer", "Boolean", "String", "Enumeration"):
-                types[sv.get("name")] = child.tag
+                types[sv.get("name", "")] = child.tag
     return types
 
 
@@ -276,12 +276,12 @@ def _copy_ssp_with_start_values(
             zf.extractall(dest)
     ssd_path = dest / "SystemStructure.ssd"
     tree = ET.parse(ssd_path)
-    components = {c.get("name"): c for c in tree.getroot().iter(f"{{{SSD_NS}}}Component")}
+    components = {c.get("name", ""): c for c in tree.getroot().iter(f"{{{SSD_NS}}}Component")}
     for comp_name, values in _split_ids(start_values, None).items():
         if comp_name not in components:
             raise KeyError(f"SSP has no component {comp_name!r} (has: {sorted(components)})")
         comp = components[comp_name]
-        types = fmu_variable_types(dest / comp.get("source"))
+        types = fmu_variable_types(dest / comp.get("source", ""))
         # Appended after any existing binding of the same set name, so these values win.
         add_parameter_set(comp, set_name, values, types, comp_name)
     tree.write(ssd_path, encoding="UTF-8", xml_declaration=True)
@@ -306,12 +306,13 @@ def read_ecos_csv(path: Path) -> dict[str, list[float | int | str]]:
     for j, name in enumerate(header):
         base, _, typ = name.partition("[")
         typ = typ.rstrip("]")
-        conv = {
+        converters: dict[str, Callable[[str], object]] = {
             "REAL": float,
             "INT": int,
             "BOOL": lambda s: s.strip().lower() in ("1", "true"),
             "STR": str,
-        }.get(typ, float if base == "time" else int if base == "iterations" else str)
+        }
+        conv = converters.get(typ, float if base == "time" else int if base == "iterations" else str)
         cols[base] = [conv(r[j]) if j < len(r) else None for r in body]
     return cols
 

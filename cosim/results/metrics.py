@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -299,7 +300,7 @@ def _fmt(value: object) -> str:
     return str(value)
 
 
-def format_summary(metrics: Mapping[str, object]) -> str:
+def format_summary(metrics: Mapping[str, Any]) -> str:
     """A short fixed-width text table of ``metrics`` (from :func:`compute_metrics`, plus any
     scalar entries the engine added) for the terminal."""
     lines: list[str] = []
@@ -315,7 +316,7 @@ def format_summary(metrics: Mapping[str, object]) -> str:
             "gamma mean",
         )
         lines.append(f"{head[0]:<14}" + "".join(f"{h:>16}" for h in head[1:]))
-        for name, w in windows.items():  # type: ignore[union-attr]
+        for name, w in windows.items():
             g = w.get("gamma") or {}
             cells = (
                 w.get("rms_position_error"),
@@ -336,7 +337,7 @@ def format_summary(metrics: Mapping[str, object]) -> str:
     row("torque limit [N·m]", metrics.get("torque_limit"))
     row("limit held", metrics.get("limit_held"))
     gamma = metrics.get("gamma") or {}
-    row("gamma min / max", f"{_fmt(gamma.get('min'))} / {_fmt(gamma.get('max'))}")  # type: ignore[union-attr]
+    row("gamma min / max", f"{_fmt(gamma.get('min'))} / {_fmt(gamma.get('max'))}")
     row("max xi_e' P xi_e / r_c", metrics.get("lyapunov_ratio_max"))
     row("sampling instants", metrics.get("sampling_instants"))
     row(
