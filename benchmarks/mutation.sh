@@ -25,7 +25,7 @@ REV=${1:-HEAD}
 OUT=${2:-$(mktemp -d /tmp/mutation.XXXXXX)}
 PY=${PYTHON:-/work/venv/bin/python}
 MUTATE=${MUTATE:-"fmu_controller/mh_hinf.py fmu_controller/lmi.py fmu_controller/linearisation.py fmu_controller/config.py"}
-TESTS=${TESTS:-"tests/test_lmi.py tests/test_ipm.py tests/test_paper_scenario.py tests/test_solver_trouble.py tests/test_theorem1.py tests/test_policy.py tests/test_mh_hinf.py tests/test_linearisation.py"}
+TESTS=${TESTS:-"tests/test_lmi.py tests/test_ipm.py tests/test_paper_scenario.py tests/test_solver_trouble.py tests/test_theorem1.py tests/test_policy.py tests/test_mh_hinf.py tests/test_linearisation.py tests/test_lmi_form_and_check.py"}
 MAX_TIME=${MAX_TIME:-0}
 CHILDREN=${MUTMUT_CHILDREN:-1}
 
