@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 from fmpy.fmi1 import FMICallException
 
-from cosim.export.sampled_signal import SAMPLES_CSV, SampleTable, read_samples, samples
+from cosim.export.sampled_signal import SAMPLES_CSV, SampleTable, read_samples, samples, with_samples
 from cosim.fmu_build import build
 from cosim.master.manipulators import Event, InputManipulator
 from cosim.master.signals import GaussianNoise, Pulse, Ramp, Step, WindowedSine
@@ -97,21 +97,11 @@ def fmus(built_fmus: dict[str, Path]) -> dict[str, Path]:
     return {p.stem: p for p in build(list(KINDS), out, log=lambda _m: None)}
 
 
-def with_table(fmu: Path, text: str, target: Path) -> Path:
-    """``fmu`` with ``resources/samples.csv`` replaced by ``text``."""
-    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(target, "w") as dst:
-        for item in src.infolist():
-            if item.filename != f"resources/{SAMPLES_CSV}":
-                dst.writestr(item, src.read(item))
-        dst.writestr(f"resources/{SAMPLES_CSV}", text)
-    return target
-
-
 @pytest.mark.parametrize("kind", KINDS)
 def test_each_fmu_gives_its_column_at_every_point_and_holds_between(
     fmus: dict[str, Path], tmp_path: Path, kind: str
 ) -> None:
-    fmu = with_table(fmus[kind], table().text(), tmp_path / f"{kind}.fmu")
+    fmu = with_samples(fmus[kind], table().text(), tmp_path / f"{kind}.fmu")
     want = expected()
     for column, name in enumerate(("plant_w1", "plant_w2"), start=1):
         with Slave(fmu, name) as s:
@@ -128,7 +118,7 @@ def test_each_fmu_gives_its_column_at_every_point_and_holds_between(
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_a_column_beyond_the_table_is_refused(fmus: dict[str, Path], tmp_path: Path, kind: str) -> None:
-    fmu = with_table(fmus[kind], table().text(), tmp_path / f"{kind}.fmu")
+    fmu = with_samples(fmus[kind], table().text(), tmp_path / f"{kind}.fmu")
     with Slave(fmu, "w") as s:
         s.setup_experiment(0.0)
         s.enter_initialization_mode()
@@ -145,7 +135,7 @@ def test_a_column_beyond_the_table_is_refused(fmus: dict[str, Path], tmp_path: P
 def test_a_bad_file_fails_the_instantiation_with_its_line(
     fmus: dict[str, Path], tmp_path: Path, kind: str
 ) -> None:
-    fmu = with_table(fmus[kind], '"time","a"\n0.0,1.0\n0.5,oops\n', tmp_path / f"{kind}.fmu")
+    fmu = with_samples(fmus[kind], '"time","a"\n0.0,1.0\n0.5,oops\n', tmp_path / f"{kind}.fmu")
     why = r"(?s)fmi2Instantiate .*resources/samples\.csv: line 3: expected 2 numbers separated by commas"
     with pytest.raises(FMIError, match=why):
         Slave(fmu, "w")
@@ -153,7 +143,7 @@ def test_a_bad_file_fails_the_instantiation_with_its_line(
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_the_clock_travels_in_the_fmu_state(fmus: dict[str, Path], tmp_path: Path, kind: str) -> None:
-    fmu = with_table(fmus[kind], table().text(), tmp_path / f"{kind}.fmu")
+    fmu = with_samples(fmus[kind], table().text(), tmp_path / f"{kind}.fmu")
     want = expected()["plant_w2"]
     with Slave(fmu, "w") as s:
         s.initialize(values={"column": 2})
@@ -232,12 +222,7 @@ def test_both_twins_accept_and_refuse_the_same_files(
     text, is_table = EDGES[case]
     python = verdict(text)
     assert (python == "ok") == is_table, python
-    fmu = tmp_path / "native.fmu"
-    with zipfile.ZipFile(fmus["SampledSignalNative"]) as src, zipfile.ZipFile(fmu, "w") as dst:
-        for item in src.infolist():
-            if item.filename != f"resources/{SAMPLES_CSV}":
-                dst.writestr(item, src.read(item))
-        dst.writestr(f"resources/{SAMPLES_CSV}", text.encode("utf-8"))
+    fmu = with_samples(fmus["SampledSignalNative"], text, tmp_path / "native.fmu")
     try:
         slave = Slave(fmu, "w")
     except FMIError as exc:
@@ -275,7 +260,7 @@ def test_the_native_twin_reads_the_table_in_a_comma_decimal_locale(
     if made.returncode not in (0, 1) or not (locales / "de_DE.UTF-8").exists():
         pytest.skip(f"localedef could not build de_DE.UTF-8: {made.stderr[-300:]}")
     tab = table()
-    fmu = with_table(fmus["SampledSignalNative"], tab.text(), tmp_path / "w.fmu")
+    fmu = with_samples(fmus["SampledSignalNative"], tab.text(), tmp_path / "w.fmu")
     child = f"""
 import locale, sys
 sys.path.insert(0, {str(Path(__file__).resolve().parent.parent)!r})

@@ -142,12 +142,11 @@ def export_osp(
     with tempfile.TemporaryDirectory(prefix="osp_", dir=out.parent) as tmp:
         stage = Path(tmp) / "structure"
         stage.mkdir()
-        sources = pack_sources(scenario, built, stage)
+        sources = pack_sources(scenario, built, Path(tmp))
         tree = system_structure(scenario, sources, controller_step)
         tree.write(stage / STRUCTURE, encoding="UTF-8", xml_declaration=True)
         for path in sorted(set(sources.values())):
-            if path.parent != stage:  # a sampled source is packed there already
-                shutil.copyfile(path, stage / path.name)
+            shutil.copyfile(path, stage / path.name)
         if out.exists():
             out.rmdir()
         shutil.move(stage, out)  # a failed export leaves no half-written folder

@@ -49,6 +49,7 @@ from __future__ import annotations
 import bisect
 import math
 import re
+import zipfile
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -87,8 +88,9 @@ class SampleTable:
     rows: tuple[tuple[float, ...], ...] = ()
 
     def __post_init__(self) -> None:
-        if not self.names or any('"' in n or "," in n or "\n" in n for n in self.names):
-            raise ValueError(f"column names must be given, without quotes, commas or newlines: {self.names}")
+        if not _HEADER.fullmatch(self.header):  # the grammar's names, so that what is written reads back
+            raise ValueError("column names must be given, of printable ASCII but quotes and commas: "
+                             f"{self.names}")
         if len(self.times) != len(self.rows):
             raise ValueError(f"{len(self.times)} times but {len(self.rows)} rows")
         for i, (t, row) in enumerate(zip(self.times, self.rows, strict=True)):
@@ -174,6 +176,17 @@ def read_samples(path: Path) -> SampleTable:
         times.append(t)
         rows.append(tuple(row))
     return SampleTable(names, tuple(times), tuple(rows))
+
+
+def with_samples(fmu: Path, text: str, target: Path) -> Path:
+    """A copy ``target`` of the FMU file ``fmu`` whose ``resources/samples.csv`` is ``text``
+    (UTF-8); returns ``target``."""
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as dst:
+        for item in src.infolist():
+            if item.filename != f"resources/{SAMPLES_CSV}":
+                dst.writestr(item, src.read(item))
+        dst.writestr(f"resources/{SAMPLES_CSV}", text)
+    return target
 
 
 class SampledSignal(GuardedSlave):

@@ -61,7 +61,7 @@ from pathlib import Path
 
 from cosim.engine import initial_state, make_reference
 from cosim.export.ecos import SSC_NS, SSD_NS, add_parameter_set, fmu_variable_types
-from cosim.export.sampled_signal import SAMPLES_CSV, SampleTable, samples
+from cosim.export.sampled_signal import SampleTable, samples, with_samples
 from cosim.export.signal_source import SignalSource
 from cosim.scenario.format import Scenario
 from cosim.scenario.wiring import Link, builtin_variables, fmu_variables_of
@@ -205,9 +205,8 @@ def source_table(scenario: Scenario) -> SampleTable:
     """The samples of every manipulated input, a column per source component in the order of
     :func:`manipulated_inputs` (cosim.export.sampled_signal.samples: the master's input
     manipulators at every base step of the run)."""
-    manipulators = scenario.manipulators()
-    columns = {source_component(*key): (lambda t, m=manipulators[key]: m(t, None))
-               for key in manipulated_inputs(scenario)}
+    columns = {source_component(*key): (lambda t, m=manipulator: m(t, None))
+               for key, manipulator in sorted(scenario.manipulators().items())}
     return samples(columns, scenario.step, scenario.stop_time)
 
 
@@ -219,12 +218,7 @@ def pack_sources(scenario: Scenario, sources: Mapping[str, Path], folder: Path) 
     if source_fmu(scenario) != SAMPLED_SOURCE_FMU or not names:
         return dict(sources)
     template = sources[names[0]]
-    target = Path(folder) / template.name
-    with zipfile.ZipFile(template) as src, zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as dst:
-        for item in src.infolist():
-            if item.filename != f"resources/{SAMPLES_CSV}":
-                dst.writestr(item, src.read(item))
-        dst.writestr(f"resources/{SAMPLES_CSV}", source_table(scenario).text())
+    target = with_samples(template, source_table(scenario).text(), Path(folder) / template.name)
     return {**sources, **dict.fromkeys(names, target)}
 
 

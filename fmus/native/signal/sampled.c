@@ -201,7 +201,7 @@ static int read_table(table *tab, const char *folder, char *msg) {
             goto done;
         }
     }
-    for (line = text; number == 0 || line < text + size; line = stop + 1) {
+    for (line = text;; line = stop + 1) { /* every line, the last one too (perhaps empty) */
         const char *end;
         double t;
         int bad;
@@ -221,30 +221,25 @@ static int read_table(table *tab, const char *folder, char *msg) {
                 snprintf(msg, FMU_MSG_LEN, "out of memory");
                 goto done;
             }
-            if (stop >= text + size) break;
-            continue;
-        }
-        if (end == line) { /* a blank line */
-            if (stop >= text + size) break;
-            continue;
-        }
-        bad = parse_row(line, end, tab->k, &t, row);
-        if (bad) {
-            if (bad == 1)
-                snprintf(msg, FMU_MSG_LEN, "%s: line %ld: expected %lu numbers separated by commas", path, number,
-                         (unsigned long)(tab->k + 1));
-            else
-                snprintf(msg, FMU_MSG_LEN, "%s: line %ld: a number is not finite", path, number);
-            goto done;
-        }
-        if (tab->n > 0 && !(t > tab->t[tab->n - 1])) {
-            snprintf(msg, FMU_MSG_LEN, "%s: line %ld: time %.17g does not come after %.17g", path, number, t,
-                     tab->t[tab->n - 1]);
-            goto done;
-        }
-        if (add_row(tab, &cap, t, row)) {
-            snprintf(msg, FMU_MSG_LEN, "out of memory");
-            goto done;
+        } else if (end != line) { /* a row; a blank line is skipped */
+            bad = parse_row(line, end, tab->k, &t, row);
+            if (bad) {
+                if (bad == 1)
+                    snprintf(msg, FMU_MSG_LEN, "%s: line %ld: expected %lu numbers separated by commas", path,
+                             number, (unsigned long)(tab->k + 1));
+                else
+                    snprintf(msg, FMU_MSG_LEN, "%s: line %ld: a number is not finite", path, number);
+                goto done;
+            }
+            if (tab->n > 0 && !(t > tab->t[tab->n - 1])) {
+                snprintf(msg, FMU_MSG_LEN, "%s: line %ld: time %.17g does not come after %.17g", path, number, t,
+                         tab->t[tab->n - 1]);
+                goto done;
+            }
+            if (add_row(tab, &cap, t, row)) {
+                snprintf(msg, FMU_MSG_LEN, "out of memory");
+                goto done;
+            }
         }
         if (stop >= text + size) break;
     }
