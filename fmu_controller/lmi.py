@@ -573,10 +573,14 @@ class HinfLMI:
         """Eigenvalue check of every inequality of (31); returns the violated ones (empty: valid).
 
         (12b) must have all eigenvalues < 0 and Q all > 0 (strict); the others
-        ≥ −check_tol·(1 + ‖M‖); r ≤ r_max + check_tol.
+        ≥ −check_tol·(1 + ‖M‖); r ≤ r_max + check_tol. A point with a NaN or infinite entry
+        is refused as such.
         """
-        if not sol.ok or sol.Q is None:
+        if not sol.ok or sol.Q is None or sol.Y is None:
             return ["no solution"]
+        point = np.concatenate([sol.Q.ravel(), sol.Y.ravel(), [sol.g, sol.r]])
+        if not np.all(np.isfinite(point)):  # eigvalsh would raise on it
+            return [f"not a finite point (γ² = {sol.g!r}, r = {sol.r!r})"]
         bad = []
         mats = self.lmi_matrices(data, sol)
         top = np.linalg.eigvalsh((mats["12b"] + mats["12b"].T) / 2).max()
@@ -593,6 +597,6 @@ class HinfLMI:
                 bad.append(f"({name}) min eigenvalue {e.min():.3g} < 0")
         if data.r_max is not None and sol.r > data.r_max + self.check_tol:
             bad.append(f"r = {sol.r:.6g} > r_c(1+ε) = {data.r_max:.6g}")
-        if not np.isfinite(sol.g) or sol.g <= 0:
+        if sol.g <= 0:
             bad.append(f"γ² = {sol.g!r} not positive")
         return bad

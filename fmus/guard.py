@@ -22,13 +22,20 @@ it. This base class holds what they share:
   leaves the host's other FMUs usable.) Getters before initialisation return the start
   values; calls on a freed instance cannot be answered by any FMU (the pointer is gone);
 * the FMU state (``fmi2GetFMUstate``/``fmi2SetFMUstate`` and their serialisation) is
-  what :meth:`snapshot` returns, plain JSON-ready Python values.
+  what :meth:`snapshot` returns, plain JSON-ready Python values;
+* configured String starts: a String parameter whose file
+  ``resources/start_values/<name>.txt`` exists starts with that file's text (UTF-8, no NUL,
+  at most :data:`MAX_START_TEXT` bytes), checked as a set value is; a file that cannot be
+  read or is refused fails the instantiation, naming the file and why
+  (:func:`configured_start`; the native FMUs' layer, fmus/native/fmi2/cosim.h, does the same).
+  ``cosim/export/fmu_copy.py`` makes such a copy of an FMU, for hosts that set no String.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
@@ -49,6 +56,43 @@ def positive(value: float) -> str | None:
 def non_negative(value: float) -> str | None:
     """A check: None if ``value`` is a non-negative finite number, else why not."""
     return None if math.isfinite(value) and value >= 0 else "must be a non-negative finite number"
+
+
+#: The folder of configured String starts under an FMU's resources, and their largest size [bytes].
+START_VALUES = "start_values"
+MAX_START_TEXT = 1 << 20
+
+
+def configured_start(resources: str | Path | None, name: str, start: str, check: TextCheck) -> str:
+    """The start of String parameter ``name``: the text of ``resources/start_values/<name>.txt``
+    where that file exists, else ``start``.
+
+    Raises ValueError naming the file where it is not UTF-8 text of at most
+    :data:`MAX_START_TEXT` bytes without NUL, or ``check`` refuses it.
+    """
+    if resources is None:
+        return start
+    path = Path(resources) / START_VALUES / f"{name}.txt"
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        return start
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot be read ({exc.strerror})") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        text = None
+    if text is None or len(data) > MAX_START_TEXT or "\0" in text:
+        raise ValueError(f"{path}: the start value of {name} must be UTF-8 text of at most {MAX_START_TEXT} "
+                         "bytes without NUL")
+    try:
+        problem = check(text)
+    except Exception as exc:  # a check that raises is a refusal
+        problem = f"{type(exc).__name__}: {exc}"
+    if problem is not None:
+        raise ValueError(f"resources/{START_VALUES}/{name}.txt: {name} refused: {problem}")
+    return text
 
 
 def finite(value: float) -> str | None:
@@ -160,7 +204,9 @@ class GuardedSlave(Fmi2Slave):
         )
 
     def add_string_parameter(self, name: str, start: str, description: str, check: TextCheck) -> None:
-        """A fixed String parameter, checked with ``check``; its value is kept in ``texts``."""
+        """A fixed String parameter, checked with ``check``; its value is kept in ``texts``. Its
+        start is :func:`configured_start` (the declared ``start`` unless the resources say)."""
+        start = configured_start(getattr(self, "resources", None), name, start, check)
         self.texts[name] = start
         self.parameters.add(name)
         self.register_variable(

@@ -191,10 +191,10 @@ def test_export_ssp_writes_an_archive_or_refuses_in_one_line(tmp_path: Path, cap
     names = set(zipfile.ZipFile(tmp_path / "loop.ssp").namelist())
     assert names == {"SystemStructure.ssd", "resources/WMRPlant.fmu", "resources/MHHinfController.fmu"}
     disturbed = tmp_path / "short.toml"
-    disturbed.write_text(SHORT)  # its step on w1 travels as a SignalSource component
+    disturbed.write_text(SHORT)  # its step on w1 travels as a SignalSource component, its own copy
     assert main(["export-ssp", str(disturbed), "-o", str(tmp_path / "d.ssp"), "--fmu-dir", str(fmus)]) == 0
     names = set(zipfile.ZipFile(tmp_path / "d.ssp").namelist())
-    assert "resources/SignalSource.fmu" in names
+    assert "resources/SignalSource_plant_w1.fmu" in names
     faulty = tmp_path / "faulty.toml"  # an event on a connected input: no place in an SSP
     faulty.write_text(SHORT + '[[event]]\ntime = 1.0\ntarget = "plant.tau1"\naction = "scale"\nvalue = 0.5\n')
     capsys.readouterr()

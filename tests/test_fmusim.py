@@ -14,23 +14,18 @@ has none; docs/import_guide.md says how it was built here).
 from __future__ import annotations
 
 import csv
-import os
-import shutil
 import subprocess
 from pathlib import Path
 
 import pytest
 
+from cosim.export.tools import find_binary
 from cosim.fmu_build import build
 from tests.fmu_support import OK, Slave, built_fmus  # noqa: F401
 
 
 def fmusim() -> Path | None:
-    named = os.environ.get("FMUSIM")
-    if named:
-        return Path(named) if Path(named).is_file() else None
-    found = shutil.which("fmusim")
-    return Path(found) if found else None
+    return find_binary("FMUSIM", "fmusim")
 
 
 pytestmark = [pytest.mark.slow,

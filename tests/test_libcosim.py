@@ -22,7 +22,8 @@ import pytest
 from cosim.engine import initial_state, make_reference
 from cosim.export.libcosim import LibcosimError, run_libcosim, why_unavailable
 from cosim.export.osp import export_osp, simulator_steps
-from cosim.export.ssp import export_ssp
+from cosim.export.ssp import export_fmus, export_ssp
+from cosim.fmu_build import build
 from cosim.run import ColumnRecorder
 from cosim.scenario.format import Scenario, load_scenario
 from cosim.system import controller_parameters, plant_parameters, recorded_columns, run_fmu
@@ -39,6 +40,9 @@ SHORT = 1.0  # s, the fast tests' runs
 #: with it 0.38e-3 and 0.41e-3. What remains is the first base step after each sampling instant,
 #: whose torque libcosim's Jacobi order takes from the measurement one base step old.
 DEFAULT_RUN_BOUND = {"nodist": 0.5e-3, "dist": 0.5e-3}
+#: The same bound for scenarios/reference_circle.toml's first 10 s, either kind of FMU
+#: (measured 0.21e-3 in x, 0.24e-3 in y).
+CIRCLE_BOUND = 0.5e-3
 #: The OSP structure with the scenario's controller step (0.2 s) in libcosim's Jacobi master,
 #: against the fmpy master: at least this far apart in x [m] (measured 0.283).
 STALE_CONTROLLER_FLOOR = 0.25
@@ -188,3 +192,22 @@ def test_the_paper_run_in_libcosim_follows_the_fmpy_master(case: str, fmu_dir: P
         stale = export_osp(scenario, fmu_dir, tmp_path / "osp_0.2", controller_step=0.2)
         gap = largest_gap(run_libcosim(stale, scenario.stop_time, observed), as_is)["x"]
         assert gap > STALE_CONTROLLER_FLOOR, f"controller at 0.2 s in libcosim: x only {gap:.3g} m away"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["pythonfmu", "native"])
+def test_a_reference_given_as_a_string_reaches_libcosim_from_the_ssp_and_the_osp(
+    kind: str, fmu_dir: Path, tmp_path: Path
+) -> None:
+    """The circle's controller needs its reference String: the SSP carries it as the start of a
+    copy of the controller FMU (cosim/export/fmu_copy.py), the OSP structure as an InitialValue.
+    libcosim runs both to the same numbers, within the paper run's bound of the fmpy master."""
+    scenario = replace(load_scenario(SCENARIOS / "reference_circle.toml"), stop_time=10.0, fmu_kind=kind)
+    build(export_fmus(scenario), fmu_dir, log=lambda _m: None)
+    observed = {"plant": ["x", "y"], "controller": ["tau1", "tau2"]}
+    ssp = run_libcosim(export_ssp(scenario, fmu_dir, tmp_path / "c.ssp"), scenario.stop_time, observed)
+    osp = run_libcosim(export_osp(scenario, fmu_dir, tmp_path / "osp"), scenario.stop_time, observed)
+    for name in ssp:
+        np.testing.assert_array_equal(ssp[name], osp[name], err_msg=name)
+    for var, gap in largest_gap(ssp, fmpy_run(scenario, fmu_dir, 0.2)).items():
+        assert gap < CIRCLE_BOUND, f"{var}: {gap:.3g} m from the fmpy master"

@@ -221,12 +221,30 @@ def test_the_strict_inequalities_refuse_their_boundary(lmi: HinfLMI) -> None:
 @pytest.mark.parametrize("g", [0.0, -1.0])
 def test_gamma_squared_must_be_positive(lmi: HinfLMI, g: float) -> None:
     """γ² ≤ 0 is refused by its own name (not only through (12b)); a small positive γ², where
-    (12b) holds, is accepted. (A γ² that is not finite never gets here: solve() calls such a
-    point "failed", and eigvalsh of (12b) raises on it.)"""
+    (12b) holds, is accepted."""
     data, sol = _point(None, 0.0, 1.0)
     bad = lmi.check_solution(data, LMISolution("optimal", sol.Q, sol.Y, g, sol.r, 1, 0.0, ""))
     assert any(v.startswith("γ²") for v in bad), bad
     assert lmi.check_solution(data, LMISolution("optimal", sol.Q, sol.Y, 0.05, sol.r, 1, 0.0, "")) == []
+
+
+@pytest.mark.parametrize("where", ["g", "r", "Q", "Y"])
+@pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
+def test_a_point_that_is_not_finite_is_refused_not_raised(lmi: HinfLMI, where: str, value: float) -> None:
+    """solve() calls such a point "failed" before the check; the check refuses it too, by one
+    message, where eigvalsh would raise LinAlgError."""
+    data, sol = _point(None, 0.0, 1.0)
+    Q, Y, g, r = sol.Q.copy(), sol.Y.copy(), sol.g, sol.r
+    if where == "Q":
+        Q[1, 2] = Q[2, 1] = value
+    elif where == "Y":
+        Y[0, 3] = value
+    elif where == "g":
+        g = value
+    else:
+        r = value
+    bad = lmi.check_solution(data, LMISolution("optimal", Q, Y, g, r, 1, 0.0, ""))
+    assert len(bad) == 1 and bad[0].startswith("not a finite point"), bad
 
 
 def test_only_a_solution_with_a_point_is_checked(lmi: HinfLMI) -> None:

@@ -690,6 +690,21 @@ BAD_TABLES = {
 }
 
 
+#: Configured starts of the controller's reference (fmus/native/fmi2/cosim.h FMU_START_VALUES):
+#: one it takes, and ones that must fail the instantiation.
+REFERENCE = '{"kind": "circle", "radius": 1.0, "speed": 0.3, "clockwise": false}'
+BAD_REFERENCES = {"refused": b'{"kind": "spiral"}', "not UTF-8": b'{"kind": "circle"\xc3}',
+                  "a NUL": b'{"kind": "circle"}\0', "too long": b" " * ((1 << 20) + 1)}
+
+
+def start_resources(folder: Path, data: bytes) -> dict[str, str]:
+    """The environment of the cycle driver with a resource folder whose configured start of the
+    reference is ``data``."""
+    (folder / "start_values").mkdir(parents=True, exist_ok=True)
+    (folder / "start_values" / "reference.txt").write_bytes(data)
+    return {"CYCLES_RESOURCES": folder.as_uri()}
+
+
 def cycle_resources(folder: Path, text: str = TABLE) -> dict[str, str]:
     """The environment of the cycle driver with a resource folder holding samples.csv ``text``."""
     folder.mkdir(parents=True, exist_ok=True)
@@ -703,7 +718,8 @@ def test_1000_cycles_clean_under_address_and_undefined_behaviour_sanitizers(nati
     """The FMU's own sources/ compiled with -fsanitize=address,undefined into the cycle driver:
     1000 instantiate/free cycles with every error path; LeakSanitizer reports any leak at exit,
     and any finding fails the run. The sampled signal also reads every bad table once, each
-    refused at fmi2Instantiate with no finding."""
+    refused at fmi2Instantiate with no finding; the controller runs its cycles again with a
+    configured start of its reference, and reads every bad one once, refused alike."""
     unzipped = extracted(native_fmus[name])
     listed = re.findall(r'<File name="([^"]+)"', (unzipped / "modelDescription.xml").read_text())
     binary = tmp_path / "cycles"
@@ -719,6 +735,20 @@ def test_1000_cycles_clean_under_address_and_undefined_behaviour_sanitizers(nati
                          capture_output=True, text=True, timeout=600)
     assert run.returncode == 0 and run.stdout.strip() == "done 1000", run.stderr[-4000:]
     assert "ERROR: " not in run.stderr and "runtime error" not in run.stderr, run.stderr[-4000:]
+    if name == CONTROLLER:
+        configured = {**env, **start_resources(tmp_path / "configured", REFERENCE.encode())}
+        run = subprocess.run([str(binary), *cycle_arguments(native_fmus[name], EVERY[name])], env=configured,
+                             capture_output=True, text=True, timeout=600)
+        assert run.returncode == 0 and run.stdout.strip() == "done 1000", run.stderr[-4000:]
+        assert "ERROR: " not in run.stderr and "runtime error" not in run.stderr, run.stderr[-4000:]
+        for why, data in BAD_REFERENCES.items():
+            bad = {**env, **start_resources(tmp_path / why.replace(" ", "_"), data), "CYCLES_LOG": "1"}
+            run = subprocess.run([str(binary), *cycle_arguments(native_fmus[name], EVERY[name])], env=bad,
+                                 capture_output=True, text=True, timeout=600)
+            failed = run.returncode == 1 and "cycle 0: fmi2Instantiate failed" in run.stderr
+            assert failed and "start_values/reference.txt" in run.stderr, (why, run.stderr[-2000:])
+            clean = "ERROR: " not in run.stderr and "runtime error" not in run.stderr
+            assert clean, (why, run.stderr[-4000:])
     if name != SAMPLED:
         return
     for why, text in BAD_TABLES.items():

@@ -16,7 +16,8 @@ from pathlib import Path
 import pytest
 from fmpy.fmi1 import FMICallException
 
-from cosim.export.sampled_signal import SAMPLES_CSV, SampleTable, read_samples, samples, with_samples
+from cosim.export.fmu_copy import with_samples
+from cosim.export.sampled_signal import SAMPLES_CSV, SampleTable, read_samples, samples
 from cosim.fmu_build import build
 from cosim.master.manipulators import Event, InputManipulator
 from cosim.master.signals import GaussianNoise, Pulse, Ramp, Step, WindowedSine

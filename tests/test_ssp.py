@@ -45,6 +45,7 @@ from cosim.export.ssp import (
     PARAMETER_SET,
     export_fmus,
     export_ssp,
+    string_starts,
 )
 from cosim.fmu_build import build
 from cosim.master.manipulators import Event, event_from_definition
@@ -52,7 +53,7 @@ from cosim.master.signals import signal_definition, signal_from_definition
 from cosim.run import ColumnRecorder
 from cosim.scenario.format import Scenario, load_scenario
 from cosim.scenario.wiring import EventSpec, FMUSpec
-from cosim.system import recorded_columns, run_fmu
+from cosim.system import controller_parameters, recorded_columns, run_fmu
 from tests.fmu_support import built_fmus  # noqa: F401 - the session fixture
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
@@ -87,6 +88,15 @@ def read_ssd(archive: Path) -> ET.Element:
     """The root of the archive's SystemStructure.ssd (parsing fails on malformed XML)."""
     with zipfile.ZipFile(archive) as zf:
         return ET.fromstring(zf.read("SystemStructure.ssd"))
+
+
+def string_starts_of(archive: Path, component: str, tmp_path: Path) -> dict[str, str]:
+    """{name: start} of the String variables of the FMU that ``component`` of the archive runs."""
+    source = next(c.get("source", "") for c in read_ssd(archive).iter(_ssd_tag("Component"))
+                  if c.get("name") == component)
+    with zipfile.ZipFile(archive) as zf:
+        path = Path(zf.extract(source, tmp_path / "starts"))
+    return string_starts(path)
 
 
 @pytest.mark.parametrize("name", ["paper_fig4", "paper_fig4_dfl_a", "step_disturbance"])
@@ -124,16 +134,20 @@ def test_ssd_matches_the_fmus(name: str, fmu_dir: Path, tmp_path: Path) -> None:
             (value,) = list(parameter)
             assert value.tag == f"{{{SSV_NS}}}{types[var]}", f"{comp_name}.{var}"
             values[comp_name][var] = value.get("value", "")
-        assert values[comp_name], comp_name
+    assert values["plant"] and values["controller"]
+    assert values["plant_w1"] == values["plant_w2"] == {}  # their Strings are in their FMUs
     assert {"x0", "y0", "phi0", "v0", "omega0"} <= set(values["plant"])
 
-    # Each source carries the scenario's signals on its input, read back as equal signals.
+    # Each source carries the scenario's signals on its input, read back as equal signals: as
+    # the start of its own copy of SignalSource.fmu (no String in the parameter set)
     for source in ("plant_w1", "plant_w2"):
-        assert components[source].get("source") == "resources/SignalSource.fmu"
+        assert components[source].get("source") == f"resources/SignalSource_{source}.fmu"
         expected = [d.signal for d in scenario.disturbances if d.input == source.split("_")[1]]
-        carried = [signal_from_definition(d) for d in json.loads(values[source]["signals"])]
+        starts = string_starts_of(archive, source, tmp_path)
+        carried = [signal_from_definition(d) for d in json.loads(starts["signals"])]
         assert carried == expected or _same_tables(carried, expected), source
-        assert "events" not in values[source]  # no events: the FMU's start value "[]", left out
+        assert starts["events"] == "[]"  # no events: the FMU's start value
+        assert "signals" not in values[source] and "events" not in values[source]
 
     connections = list(root.iter(_ssd_tag("Connection")))
     assert len(connections) == len(scenario.links) + 2 == 9
@@ -149,6 +163,25 @@ def test_ssd_matches_the_fmus(name: str, fmu_dir: Path, tmp_path: Path) -> None:
 def _same_tables(a: list, b: list) -> bool:
     """Signals compared field by field (a noise signal's draws cache is not a field)."""
     return [signal_definition(s) for s in a] == [signal_definition(s) for s in b]
+
+
+@pytest.mark.parametrize("kind", ["pythonfmu", "native"])
+def test_a_reference_string_travels_as_the_start_of_a_copy_of_the_controller(
+    kind: str, fmu_dir: Path, tmp_path: Path
+) -> None:
+    scenario = replace(load_scenario(SCENARIOS / "reference_circle.toml"), fmu_kind=kind)
+    build(export_fmus(scenario), fmu_dir, log=lambda _m: None)
+    archive = export_ssp(scenario, fmu_dir, tmp_path / "circle.ssp")
+    root = read_ssd(archive)
+    assert not list(root.iter(f"{{{SSV_NS}}}String"))  # no String for a tool to skip
+    controller = next(c for c in root.iter(_ssd_tag("Component")) if c.get("name") == "controller")
+    model = "MHHinfController" + ("Native" if kind == "native" else "")
+    assert controller.get("source") == f"resources/{model}_controller.fmu"
+    starts = string_starts_of(archive, "controller", tmp_path)
+    assert starts["reference"] == controller_parameters(scenario)["reference"]
+    assert starts["relaxation"] == "joint"  # the FMU's own start, as the scenario wants
+    with zipfile.ZipFile(archive) as zf:
+        assert omsimulator_import(zf.read("SystemStructure.ssd"))["unread"] == []
 
 
 def test_what_ssp_cannot_hold_is_refused(fmu_dir: Path, tmp_path: Path) -> None:
@@ -169,12 +202,7 @@ def test_an_event_on_a_free_input_travels_with_the_signals(fmu_dir: Path, tmp_pa
     paper = load_scenario(SCENARIOS / "paper_fig4.toml")
     event = EventSpec("plant", "w1", Event(16.0, "scale", 2.0, 17.0))
     archive = export_ssp(replace(paper, events=(event,)), fmu_dir, tmp_path / "e.ssp")
-    text = {
-        p.get("name"): next(iter(p)).get("value")
-        for c in read_ssd(archive).iter(_ssd_tag("Component"))
-        if c.get("name") == "plant_w1"
-        for p in c.iter(f"{{{SSV_NS}}}Parameter")
-    }
+    text = string_starts_of(archive, "plant_w1", tmp_path)
     assert [event_from_definition(d) for d in json.loads(text["events"] or "")] == [event.event]
 
 
@@ -274,10 +302,10 @@ def test_omsimulator_importer_logic_loads_every_component(fmu_dir: Path, tmp_pat
     loaded = omsimulator_import(ssd)
     everything = ["plant", "controller", "plant_w1", "plant_w2"]
     assert loaded["cli"] == loaded["python"] == everything
-    # the disturbances' definitions are Strings, which its command line skips (said in the guide)
-    sources = {f"plant_w{j}.signals" for j in (1, 2)}
-    assert sources <= set(loaded["unread"])
-    # with the native FMUs the sources are sampled tables: it skips nothing (the String
+    # the disturbances' definitions are Strings, which its command line skips (said in the
+    # guide): the export bakes them into copies of the sources' FMU, so nothing is skipped
+    assert loaded["unread"] == []
+    # with the native FMUs the sources are sampled tables: it skips nothing either (the String
     # parameters left are at their FMUs' start values and are not written)
     native = replace(scenario, fmu_kind="native")
     build(export_fmus(native), fmu_dir, log=lambda _m: None)

@@ -7,7 +7,8 @@ tests and by anyone who wants to check an export against this project's master.
 
 :func:`run_omsimulator` runs ``OMSimulator --stopTime=T --resultFile=result.mat SSP`` in a
 folder of its own, with an environment of ``PATH`` (the binary's folder, /usr/bin, /bin) and
-``HOME`` (that folder) alone: no Python variable, which the native FMUs do not need, and
+``HOME`` (that folder) alone, and what the caller adds: no Python variable, which the native
+FMUs do not need, and
 :func:`read_mat` reads the result: OpenModelica's MAT v4 ``binTrans`` layout
 (``name``, ``dataInfo``, ``data_1`` for parameters, ``data_2`` for the signals over time).
 OMSimulator writes a row before and a row after the exchange at each communication point;
@@ -16,17 +17,23 @@ has the doubles.
 
 What OMSimulator's importer does with an SSP: ``cosim.export.ssp``'s docstring; it sets no String
 parameter (``Values::importStartValuesHelper`` takes Real, Integer and Boolean), which is why the
-native exports carry their disturbances as tables.
+native exports carry their disturbances as tables and every export its Strings as the starts of
+configured copies of the FMUs (``cosim.export.fmu_copy``). The pythonfmu FMUs need their host
+set up (:func:`pythonfmu_environment`).
 """
 
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
+import sys
+import sysconfig
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
+
+from cosim.export.tools import find_binary
 
 #: How long a run may take [s] (the paper's 50 s run with the native FMUs: about 1.4 s here).
 TIMEOUT = 600.0
@@ -38,11 +45,7 @@ class OMSimulatorError(RuntimeError):
 
 def binary() -> Path | None:
     """The OMSimulator binary: ``$OMSIMULATOR``, else ``OMSimulator`` on the PATH, else None."""
-    named = os.environ.get("OMSIMULATOR")
-    if named:
-        return Path(named) if Path(named).is_file() else None
-    found = shutil.which("OMSimulator")
-    return Path(found) if found else None
+    return find_binary("OMSIMULATOR", "OMSimulator")
 
 
 def why_unavailable() -> str | None:
@@ -52,8 +55,20 @@ def why_unavailable() -> str | None:
     return None
 
 
-def run_omsimulator(ssp: Path, stop: float, folder: Path) -> Path:
+def pythonfmu_environment() -> dict[str, str]:
+    """What a C host needs to load this project's pythonfmu FMUs (docs/import_guide.md): the very
+    libpython of this interpreter preloaded, this interpreter as PYTHONEXECUTABLE, its folder
+    first on PATH."""
+    library = Path(sysconfig.get_config_var("LIBDIR") or "") / (sysconfig.get_config_var("LDLIBRARY") or "")
+    return {"LD_PRELOAD": str(library), "PYTHONEXECUTABLE": sys.executable,
+            "PATH": str(Path(sys.executable).parent)}
+
+
+def run_omsimulator(
+    ssp: Path, stop: float, folder: Path, environment: Mapping[str, str] | None = None
+) -> Path:
     """Run ``ssp`` to ``stop`` [s] in ``folder`` (created); returns the result file (MAT).
+    ``environment``: variables besides PATH and HOME (a PATH given goes first on the PATH).
 
     Raises:
         OMSimulatorError: no binary, a non-zero exit, an error in its log, or no result.
@@ -63,11 +78,13 @@ def run_omsimulator(ssp: Path, stop: float, folder: Path) -> Path:
         raise OMSimulatorError(why_unavailable() or "")
     folder.mkdir(parents=True, exist_ok=True)
     result = folder / "result.mat"
+    extra = dict(environment or {})
     done = subprocess.run(
         [str(exe), f"--stopTime={float(stop)!r}", f"--resultFile={result.name}", "--tempDir=tmp",
          str(Path(ssp).resolve())],
         cwd=folder, capture_output=True, text=True, timeout=TIMEOUT,
-        env={"PATH": f"{exe.parent}{os.pathsep}/usr/bin:/bin", "HOME": str(folder)},
+        env={**extra, "HOME": str(folder),
+             "PATH": os.pathsep.join(p for p in (extra.get("PATH"), str(exe.parent), "/usr/bin:/bin") if p)},
     )
     log = (done.stdout + done.stderr).strip()
     errors = [line for line in log.splitlines() if line.startswith("error:")]

@@ -34,10 +34,10 @@ from pathlib import Path
 from cosim.export.ecos import fmu_variable_types
 from cosim.export.ssp import (
     check_exportable,
+    component_parameters,
     connectors_of,
     fmu_sources,
     pack_sources,
-    scenario_parameters,
     source_links,
 )
 from cosim.scenario.format import Scenario
@@ -88,8 +88,7 @@ def system_structure(
     links = [*scenario.links, *source_links(scenario)]
     causalities = {name: fmu_variables_of(path) for name, path in sources.items()}
     connectors_of(links, causalities)  # every link from an output to an input, or ValueError
-    plant_names = [n for n, kind in causalities["plant"].items() if kind in ("parameter", "tunable")]
-    parameters = scenario_parameters(scenario, plant_names)
+    parameters = component_parameters(scenario, sources)
     steps = simulator_steps(scenario, controller_step)
     h = float(scenario.step)
     root = ET.Element(_tag("OspSystemStructure"), {"xmlns": OSP_NS, "version": OSP_VERSION})

@@ -49,7 +49,6 @@ from __future__ import annotations
 import bisect
 import math
 import re
-import zipfile
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -176,17 +175,6 @@ def read_samples(path: Path) -> SampleTable:
         times.append(t)
         rows.append(tuple(row))
     return SampleTable(names, tuple(times), tuple(rows))
-
-
-def with_samples(fmu: Path, text: str, target: Path) -> Path:
-    """A copy ``target`` of the FMU file ``fmu`` whose ``resources/samples.csv`` is ``text``
-    (UTF-8); returns ``target``."""
-    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as dst:
-        for item in src.infolist():
-            if item.filename != f"resources/{SAMPLES_CSV}":
-                dst.writestr(item, src.read(item))
-        dst.writestr(f"resources/{SAMPLES_CSV}", text)
-    return target
 
 
 class SampledSignal(GuardedSlave):

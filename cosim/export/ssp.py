@@ -5,24 +5,31 @@ and the default experiment.
 The archive holds ``SystemStructure.ssd`` and the FMUs under ``resources/``::
 
     plant                 resources/WMRPlant.fmu
-    controller            resources/MHHinfController.fmu (or DFLController.fmu)
-    <instance>_<input>    resources/SignalSource.fmu, one component per disturbed input
-                          (native FMUs: resources/SampledSignalNative.fmu, shared)
+    controller            resources/MHHinfController.fmu (or DFLController.fmu); with a
+                          String of its own (a reference other than the eight):
+                          resources/MHHinfController_controller.fmu
+    <instance>_<input>    resources/SignalSource_<instance>_<input>.fmu, one component and
+                          one copy per disturbed input (native FMUs:
+                          resources/SampledSignalNative.fmu, shared)
 
 SSP 1.0 has no signal sources of its own (and Ecos reads no signal dictionaries), so the
 signals and events of a scenario that act on an input nothing else feeds (the plant's w1 and
-w2) travel as a SignalSource component (:mod:`cosim.export.signal_source`) whose String parameters
-``signals`` and ``events`` carry their definitions as JSON, with its output ``y`` connected to
-that input: ``plant_w1.y → plant.w1``. With the native FMUs the sources are one
-SampledSignalNative FMU instead (:mod:`cosim.export.sampled_signal`): the master's values of the
-inputs at every base step as a table in its resources, a column per component chosen by its
-Integer parameter ``column`` (:func:`pack_sources`), so that no FMU needs Python and no String
-is needed (OMSimulator sets none). A String parameter at its FMU's start value is not written
-(:func:`string_starts`). What SSP cannot hold is refused with a ValueError:
+w2) travel as a SignalSource component (:mod:`cosim.export.signal_source`) whose String
+parameters ``signals`` and ``events`` carry their definitions as JSON (the starts of its own
+copy of the FMU, see below), with its output ``y`` connected to that input:
+``plant_w1.y → plant.w1``. With the native FMUs the sources are one SampledSignalNative FMU
+instead (:mod:`cosim.export.sampled_signal`): the master's values of the inputs at every base
+step as a table in its resources, a column per component chosen by its Integer parameter
+``column`` (:func:`pack_sources`), so that no FMU needs Python and no String
+is needed (OMSimulator sets none). No String parameter is written into the parameter set: a
+component whose Strings the scenario sets to other values than its FMU's starts (a reference
+other than the eight, a SignalSource's JSON) runs a copy of that FMU that starts with them
+(:func:`bake_strings`, :mod:`cosim.export.fmu_copy`), and one at its FMU's start value is left
+out (:func:`string_starts`). What SSP cannot hold is refused with a ValueError:
 signals or events on an input a connection feeds (the master adds them to the connected value;
 an SSP connection only copies), on a parameter, and FMUs the scenario adds. The parameter
 values (the robot and its initial state ξ(0), the controller's model, reference and tuning,
-the signal definitions) form the parameter set :data:`PARAMETER_SET`, which a tool applies on
+but for the Strings) form the parameter set :data:`PARAMETER_SET`, which a tool applies on
 request (Ecos: ``--parameterSet scenario``).
 
 The XML is written as Ecos, libcosim and OMSimulator read it: literal ``ssd:``/``ssc:``/``ssv:``
@@ -61,7 +68,8 @@ from pathlib import Path
 
 from cosim.engine import initial_state, make_reference
 from cosim.export.ecos import SSC_NS, SSD_NS, add_parameter_set, fmu_variable_types
-from cosim.export.sampled_signal import SampleTable, samples, with_samples
+from cosim.export.fmu_copy import configured_copy, with_samples
+from cosim.export.sampled_signal import SampleTable, samples
 from cosim.export.signal_source import SignalSource
 from cosim.scenario.format import Scenario
 from cosim.scenario.wiring import Link, builtin_variables, fmu_variables_of
@@ -71,7 +79,6 @@ from cosim.system import (
     fmus_needed,
     plant_fmu,
     plant_parameters,
-    reference_parameters,
 )
 
 #: The name of the parameter set holding the scenario's values.
@@ -133,10 +140,6 @@ def check_exportable(scenario: Scenario) -> None:
     outside = [lk for lk in scenario.links if {lk.source, lk.target} - set(COMPONENTS)]
     if outside:
         problems.append(f"it connects instances other than plant and controller: {outside}")
-    if "reference" in reference_parameters(scenario):
-        kind = scenario.reference.kind
-        problems.append(f"its reference ({kind}, or time-scaled) is a String parameter; the SSP export "
-                        "carries the plain eight's a1, a2, a3 only")
     if problems:
         raise ValueError(
             f"scenario {scenario.name!r} cannot be exported as SSP: " + "; ".join(problems) + ". "
@@ -201,6 +204,15 @@ def scenario_parameters(
     return params
 
 
+def component_parameters(
+    scenario: Scenario, sources: Mapping[str, Path]
+) -> dict[str, dict[str, float | str]]:
+    """:func:`scenario_parameters` of the components that run the FMU files ``sources`` (the
+    plant's of the parameters its FMU has)."""
+    plant = fmu_variables_of(sources["plant"])
+    return scenario_parameters(scenario, [n for n, kind in plant.items() if kind in ("parameter", "tunable")])
+
+
 def source_table(scenario: Scenario) -> SampleTable:
     """The samples of every manipulated input, a column per source component in the order of
     :func:`manipulated_inputs` (cosim.export.sampled_signal.samples: the master's input
@@ -220,6 +232,22 @@ def pack_sources(scenario: Scenario, sources: Mapping[str, Path], folder: Path) 
     template = sources[names[0]]
     target = with_samples(template, source_table(scenario).text(), Path(folder) / template.name)
     return {**sources, **dict.fromkeys(names, target)}
+
+
+def bake_strings(scenario: Scenario, sources: Mapping[str, Path], folder: Path) -> dict[str, Path]:
+    """``sources`` with every component whose String parameters the scenario sets to other
+    values than its FMU's starts run by a copy of that FMU in ``folder`` that starts with them
+    (:func:`cosim.export.fmu_copy.configured_copy`), ``<FMU stem>_<component>.fmu``. A tool that
+    sets no String (OMSimulator) then runs the scenario as it is, and the parameter set holds no
+    String (:func:`string_starts`). Other components keep their FMU files."""
+    parameters = component_parameters(scenario, sources)
+    baked = dict(sources)
+    for name, path in sources.items():
+        starts = string_starts(path)
+        changed = {k: str(v) for k, v in parameters[name].items() if k in starts and v != starts[k]}
+        if changed:
+            baked[name] = configured_copy(path, Path(folder) / f"{path.stem}_{name}.fmu", starts=changed)
+    return baked
 
 
 def connectors_of(
@@ -314,8 +342,7 @@ def system_structure(scenario: Scenario, sources: Mapping[str, Path]) -> ET.Elem
     links = [*scenario.links, *source_links(scenario)]
     causalities = {name: fmu_variables_of(path) for name, path in sources.items()}
     connectors = connectors_of(links, causalities)
-    plant_names = [n for n, kind in causalities["plant"].items() if kind in ("parameter", "tunable")]
-    parameters = scenario_parameters(scenario, plant_names)
+    parameters = component_parameters(scenario, sources)
     name = system_name(scenario)
     root = ET.Element(_ssd("SystemStructureDescription"), {"name": name, "version": "1.0"})
     system = ET.SubElement(root, _ssd("System"), {"name": name})
@@ -347,14 +374,14 @@ def export_ssp(scenario: Scenario, fmu_dir: Path, out: Path) -> Path:
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="ssp_", dir=out.parent) as tmp:
-        sources = pack_sources(scenario, built, Path(tmp))
+        sources = bake_strings(scenario, pack_sources(scenario, built, Path(tmp)), Path(tmp))
         tree = system_structure(scenario, sources)
         ssd = Path(tmp) / "SystemStructure.ssd"
         tree.write(ssd, encoding="UTF-8", xml_declaration=True)
         partial = Path(tmp) / out.name
         with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as archive:
             archive.write(ssd, "SystemStructure.ssd")
-            for path in sorted(set(sources.values())):  # one copy of SignalSource.fmu for all sources
+            for path in sorted(set(sources.values())):  # one SampledSignalNative.fmu for all sources
                 archive.write(path, f"resources/{path.name}", compress_type=zipfile.ZIP_STORED)
         shutil.move(partial, out)  # a failed export leaves no half-written archive
     return out

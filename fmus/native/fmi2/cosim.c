@@ -1,6 +1,7 @@
 /* The FMI 2.0 co-simulation entry points of the native FMUs, over one fmu_class (cosim.h). */
 #include "cosim.h"
 
+#include <errno.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdint.h>
@@ -87,6 +88,112 @@ static int resource_folder(const char *uri, char **folder) {
     out[i] = '\0';
     *folder = out;
     return 0;
+}
+
+/* The whole of file f, NUL-terminated, into *text (its length *len): 0, or 1 (no memory or a
+ * read error: errno says which). */
+static int slurp(FILE *f, char **text, size_t *len) {
+    size_t cap = 4096, n = 0;
+    char *buf = (char *)malloc(cap);
+    if (buf == NULL) return 1;
+    for (;;) {
+        size_t got = fread(buf + n, 1, cap - 1 - n, f);
+        n += got;
+        if (n < cap - 1) break;
+        if (cap > SIZE_MAX / 2) {
+            free(buf);
+            return 1;
+        }
+        {
+            char *bigger = (char *)realloc(buf, 2 * cap);
+            if (bigger == NULL) {
+                free(buf);
+                return 1;
+            }
+            buf = bigger;
+            cap *= 2;
+        }
+    }
+    if (ferror(f)) {
+        free(buf);
+        return 1;
+    }
+    buf[n] = '\0';
+    *text = buf;
+    *len = n;
+    return 0;
+}
+
+int fmu_read_resource(const fmu_instance *inst, const char *relative, char **text, size_t *size, char **path,
+                      char *msg) {
+    size_t len;
+    char *file;
+    FILE *f;
+    int status = FMU_RESOURCE_FAILED;
+    *text = NULL;
+    *size = 0;
+    if (path != NULL) *path = NULL;
+    if (inst->resources == NULL) {
+        return FMU_RESOURCE_ABSENT;
+    }
+    len = strlen(inst->resources);
+    file = (char *)malloc(len + 1 + strlen(relative) + 1);
+    if (file == NULL) {
+        snprintf(msg, FMU_MSG_LEN, "out of memory");
+        return FMU_RESOURCE_FAILED;
+    }
+    memcpy(file, inst->resources, len);
+    if (len == 0 || file[len - 1] != '/') file[len++] = '/';
+    memcpy(file + len, relative, strlen(relative) + 1);
+    errno = 0;
+    f = fopen(file, "rb");
+    if (f == NULL) {
+        if (errno == ENOENT) {
+            status = FMU_RESOURCE_ABSENT;
+        } else {
+            snprintf(msg, FMU_MSG_LEN, "%s: cannot be read (%s)", file, strerror(errno));
+        }
+    } else {
+        errno = 0;
+        if (slurp(f, text, size)) {
+            snprintf(msg, FMU_MSG_LEN, "%s: cannot be read (%s)", file, errno ? strerror(errno) : "out of memory");
+        } else {
+            status = FMU_RESOURCE_READ;
+        }
+        fclose(f);
+    }
+    if (path != NULL) {
+        *path = file;
+    } else {
+        free(file);
+    }
+    return status;
+}
+
+/* Whether text[0 .. n) is UTF-8 (no overlong forms, no surrogates, at most U+10FFFF). */
+static int is_utf8(const unsigned char *text, size_t n) {
+    size_t i = 0;
+    while (i < n) {
+        unsigned c = text[i], need, cp, k;
+        if (c < 0x80) {
+            i++;
+            continue;
+        }
+        if (c >= 0xC2 && c <= 0xDF) need = 1, cp = c & 0x1Fu;
+        else if (c >= 0xE0 && c <= 0xEF) need = 2, cp = c & 0x0Fu;
+        else if (c >= 0xF0 && c <= 0xF4) need = 3, cp = c & 0x07u;
+        else return 0;
+        if (n - i <= need) return 0;
+        for (k = 1; k <= need; ++k) {
+            if ((text[i + k] & 0xC0u) != 0x80u) return 0;
+            cp = (cp << 6) | (text[i + k] & 0x3Fu);
+        }
+        if ((need == 2 && (cp < 0x800 || (cp >= 0xD800 && cp <= 0xDFFF))) || (need == 3 && (cp < 0x10000 || cp > 0x10FFFF))) {
+            return 0;
+        }
+        i += need + 1;
+    }
+    return 1;
 }
 
 int fmu_same_instant(double a, double b) {
@@ -226,13 +333,16 @@ static void restart_values(fmu_instance *inst) {
     }
 }
 
-/* Start texts into inst->text; 0 on success (out of memory: 1, the old texts kept). */
+/* Start texts (configured, else the model's) into inst->text; 0 on success (out of memory: 1,
+ * the old texts kept). */
 static int restart_texts(fmu_instance *inst) {
     const fmu_class *cls = inst->cls;
     size_t i;
     for (i = 0; i < cls->n_variables; ++i) {
         if (cls->variables[i].type == FMU_STRING) {
-            char *copy = copy_text(cls->variables[i].start_text ? cls->variables[i].start_text : "");
+            const char *start = inst->start_text != NULL && inst->start_text[i] != NULL ? inst->start_text[i]
+                                : cls->variables[i].start_text ? cls->variables[i].start_text : "";
+            char *copy = copy_text(start);
             if (copy == NULL) {
                 return 1;
             }
@@ -251,12 +361,12 @@ static void free_instance(fmu_instance *inst) {
     if (inst->model != NULL && inst->cls->destroy != NULL) {
         inst->cls->destroy(inst);
     }
-    if (inst->text != NULL) {
-        for (i = 0; i < inst->cls->n_variables; ++i) {
-            free(inst->text[i]);
-        }
+    for (i = 0; i < inst->cls->n_variables; ++i) {
+        if (inst->text != NULL) free(inst->text[i]);
+        if (inst->start_text != NULL) free(inst->start_text[i]);
     }
     free(inst->text);
+    free(inst->start_text);
     free(inst->value);
     free(inst->fault);
     free(inst->name);
@@ -305,6 +415,73 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
     return fmi2OK;
 }
 
+/* Whether fmuGUID is this FMU's GUID, or that of a configured copy of it: the GUID, "-cfg" and
+ * a digest of what was configured (cosim/export/fmu_copy.py; the copy's description differs). */
+static int guid_matches(const char *given, const char *own) {
+    size_t n = strlen(own);
+    return given != NULL && strncmp(given, own, n) == 0 && (given[n] == '\0' || strncmp(given + n, "-cfg", 4) == 0);
+}
+
+/* Read the configured String starts (FMU_START_VALUES) into inst->start_text and inst->text;
+ * 0, or 1 with msg. */
+static int read_configured_starts(fmu_instance *inst, char *msg) {
+    const fmu_class *cls = inst->cls;
+    size_t i;
+    for (i = 0; i < cls->n_variables; ++i) {
+        const fmu_variable *var = &cls->variables[i];
+        char *relative, *text = NULL, *path = NULL;
+        size_t size = 0;
+        int got;
+        if (var->type != FMU_STRING || var->causality != FMU_PARAMETER) {
+            continue;
+        }
+        relative = (char *)malloc(sizeof FMU_START_VALUES + strlen(var->name) + sizeof ".txt");
+        if (relative == NULL) {
+            snprintf(msg, FMU_MSG_LEN, "out of memory");
+            return 1;
+        }
+        sprintf(relative, "%s%s.txt", FMU_START_VALUES, var->name);
+        got = fmu_read_resource(inst, relative, &text, &size, &path, msg);
+        free(relative);
+        if (got == FMU_RESOURCE_READ && (size > FMU_MAX_START_TEXT || strlen(text) != size ||
+                                         !is_utf8((const unsigned char *)text, size))) {
+            snprintf(msg, FMU_MSG_LEN, "%s: the start value of %s must be UTF-8 text of at most %u bytes without NUL",
+                     path, var->name, FMU_MAX_START_TEXT);
+            got = FMU_RESOURCE_FAILED;
+        }
+        free(path);
+        if (got == FMU_RESOURCE_FAILED) {
+            free(text);
+            return 1;
+        }
+        inst->start_text[i] = text; /* NULL where absent */
+    }
+    if (restart_texts(inst) != 0) {
+        snprintf(msg, FMU_MSG_LEN, "out of memory");
+        return 1;
+    }
+    return 0;
+}
+
+/* The configured String starts checked as fmi2SetString checks a text (the model built); 0, or
+ * 1 with msg. */
+static int check_configured_starts(fmu_instance *inst, char *msg) {
+    const fmu_class *cls = inst->cls;
+    size_t i;
+    for (i = 0; i < cls->n_variables; ++i) {
+        char why[FMU_MSG_LEN] = "";
+        if (inst->start_text[i] == NULL || cls->check == NULL) {
+            continue;
+        }
+        if (cls->check(inst, &cls->variables[i], 0.0, inst->text[i], why) != 0) {
+            snprintf(msg, FMU_MSG_LEN, "resources/%s%s.txt: %s refused: %.300s", FMU_START_VALUES,
+                     cls->variables[i].name, cls->variables[i].name, why);
+            return 1;
+        }
+    }
+    return 0;
+}
+
 fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                               fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
                               fmi2Boolean visible, fmi2Boolean loggingOn) {
@@ -320,7 +497,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         early_log(logger, env, name, "%s is a co-simulation FMU only", cls->model_identifier);
         return NULL;
     }
-    if (fmuGUID == NULL || strcmp(fmuGUID, cls->guid) != 0) {
+    if (!guid_matches(fmuGUID, cls->guid)) {
         early_log(logger, env, name, "GUID %s does not match this FMU's %s",
                            fmuGUID ? fmuGUID : "(null)", cls->guid);
         return NULL;
@@ -338,7 +515,8 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     inst->name = copy_text(name);
     inst->value = (double *)calloc(cls->n_variables ? cls->n_variables : 1, sizeof(double));
     inst->text = (char **)calloc(cls->n_variables ? cls->n_variables : 1, sizeof(char *));
-    if (inst->name == NULL || inst->value == NULL || inst->text == NULL ||
+    inst->start_text = (char **)calloc(cls->n_variables ? cls->n_variables : 1, sizeof(char *));
+    if (inst->name == NULL || inst->value == NULL || inst->text == NULL || inst->start_text == NULL ||
         restart_texts(inst) != 0) {
         early_log(logger, env, name, "out of memory");
         free_instance(inst);
@@ -360,10 +538,15 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
             return NULL;
         }
     }
+    msg[0] = '\0';
+    if (read_configured_starts(inst, msg) != 0) {
+        early_log(logger, env, name, "fmi2Instantiate failed: %s", msg);
+        free_instance(inst);
+        return NULL;
+    }
     restart_values(inst);
     inst->phase = FMU_INSTANTIATED;
-    msg[0] = '\0';
-    if (cls->create(inst, msg) != 0) {
+    if (cls->create(inst, msg) != 0 || check_configured_starts(inst, msg) != 0) {
         early_log(logger, env, name, "fmi2Instantiate failed: %s", msg);
         free_instance(inst);
         return NULL;

@@ -110,6 +110,8 @@ struct fmu_instance {
     char **text;                 /* String values by value reference (NULL for other types) */
     char *resource_location;     /* fmuResourceLocation as given; NULL: none (or empty) */
     char *resources;             /* its local folder, if it is a file URI of one; else NULL */
+    char **start_text;           /* String start values configured in the resources (NULL: the
+                                  * model's own), by value reference; see FMU_START_VALUES */
     void *model;                 /* the model's data */
 };
 
@@ -124,6 +126,27 @@ void fmu_refuse(fmu_instance *inst, const char *format, ...)
     __attribute__((format(printf, 2, 3)))
 #endif
     ;
+
+/* Configured String starts: a String parameter whose file <resources>/start_values/<name>.txt
+ * exists starts with that file's text (UTF-8, no NUL, at most FMU_MAX_START_TEXT bytes), at
+ * fmi2Instantiate and at every fmi2Reset, instead of its start in the model's table. The file
+ * is checked as fmi2SetString would check the text; a file that cannot be read or is refused
+ * fails fmi2Instantiate, logged with the file's path and why. (A host that sets no String, such
+ * as OMSimulator from an SSP, still gets the value: cosim/export/fmu_copy.py makes such a copy
+ * of an FMU, its modelDescription.xml start changed to match, and its GUID this FMU's followed
+ * by "-cfg" and a digest, which fmi2Instantiate accepts.) fmus/guard.py does the same. */
+#define FMU_START_VALUES "start_values/"
+#define FMU_MAX_START_TEXT (1u << 20)
+
+/* Results of fmu_read_resource. */
+enum { FMU_RESOURCE_READ = 0, FMU_RESOURCE_ABSENT = 1, FMU_RESOURCE_FAILED = 2 };
+
+/* The file <resources>/<relative> whole, NUL-terminated, into *text (its length *size; the
+ * caller frees it): FMU_RESOURCE_READ; FMU_RESOURCE_ABSENT where the instance has no resource
+ * folder or the file does not exist; FMU_RESOURCE_FAILED (msg: the path and why). *path, if
+ * path is not NULL, gets the file's path (the caller frees it) in every case but no memory. */
+int fmu_read_resource(const fmu_instance *inst, const char *relative, char **text, size_t *size, char **path,
+                      char *msg);
 
 /* Whether times a and b [s] are the same instant (plant_models/timing.py same_instant). */
 int fmu_same_instant(double a, double b);

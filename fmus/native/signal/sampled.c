@@ -113,40 +113,6 @@ static size_t header_columns(const char *s, const char *end) {
     return k;
 }
 
-/* The whole of file f, NUL-terminated, into *text (its length *len): 0, or 1 (no memory or a
- * read error: errno says which). */
-static int slurp(FILE *f, char **text, size_t *len) {
-    size_t cap = 4096, n = 0;
-    char *buf = (char *)malloc(cap);
-    if (buf == NULL) return 1;
-    for (;;) {
-        size_t got = fread(buf + n, 1, cap - 1 - n, f);
-        n += got;
-        if (n < cap - 1) break;
-        if (cap > SIZE_MAX / 2) {
-            free(buf);
-            return 1;
-        }
-        {
-            char *bigger = (char *)realloc(buf, 2 * cap);
-            if (bigger == NULL) {
-                free(buf);
-                return 1;
-            }
-            buf = bigger;
-            cap *= 2;
-        }
-    }
-    if (ferror(f)) {
-        free(buf);
-        return 1;
-    }
-    buf[n] = '\0';
-    *text = buf;
-    *len = n;
-    return 0;
-}
-
 static int add_row(table *tab, size_t *cap, double t, const double *row) {
     size_t j;
     if (tab->n == *cap) {
@@ -167,29 +133,18 @@ static int add_row(table *tab, size_t *cap, double t, const double *row) {
     return 0;
 }
 
-static int read_table(table *tab, const char *folder, char *msg) {
-    size_t cap = 0, len = strlen(folder), size = 0, i;
-    char *path = (char *)malloc(len + sizeof SAMPLES_CSV + 1), *text = NULL;
+static int read_table(table *tab, const fmu_instance *inst, char *msg) {
+    size_t cap = 0, size = 0, i;
+    char *path = NULL, *text = NULL;
     const char *line, *stop;
     double *row = NULL;
-    FILE *f = NULL;
     long number = 0;
-    int status = 1;
-    if (path == NULL) {
-        snprintf(msg, FMU_MSG_LEN, "out of memory");
-        goto done;
+    int status = 1, got = fmu_read_resource(inst, SAMPLES_CSV, &text, &size, &path, msg);
+    if (got == FMU_RESOURCE_ABSENT && path != NULL) {
+        snprintf(msg, FMU_MSG_LEN, "%s: cannot be read (%s): the samples of the signals are this resource", path,
+                 strerror(ENOENT));
     }
-    memcpy(path, folder, len);
-    if (len == 0 || path[len - 1] != '/') path[len++] = '/';
-    memcpy(path + len, SAMPLES_CSV, sizeof SAMPLES_CSV);
-    f = fopen(path, "rb");
-    if (f == NULL) {
-        snprintf(msg, FMU_MSG_LEN, "%s: cannot be read (%s): the samples of the signals are this resource",
-                 path, strerror(errno));
-        goto done;
-    }
-    if (slurp(f, &text, &size)) {
-        snprintf(msg, FMU_MSG_LEN, "%s: cannot be read (%s)", path, errno ? strerror(errno) : "out of memory");
+    if (got != FMU_RESOURCE_READ) {
         goto done;
     }
     for (i = 0; i < size; ++i) { /* ASCII only; the line of the first other byte */
@@ -245,7 +200,6 @@ static int read_table(table *tab, const char *folder, char *msg) {
     }
     status = 0;
 done:
-    if (f != NULL) fclose(f);
     free(text);
     free(row);
     free(path);
@@ -295,7 +249,7 @@ static int create(fmu_instance *inst, char *msg) {
         destroy(inst);
         return 1;
     }
-    if (inst->resources != NULL && read_table(tab, inst->resources, msg) != 0) {
+    if (inst->resources != NULL && read_table(tab, inst, msg) != 0) {
         destroy(inst);
         return 1;
     }
