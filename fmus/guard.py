@@ -60,7 +60,7 @@ def non_negative(value: float) -> str | None:
 
 #: The folder of configured String starts under an FMU's resources, and their largest size [bytes].
 START_VALUES = "start_values"
-MAX_START_TEXT = 1 << 20
+MAX_START_TEXT = 16 << 20
 
 
 def configured_start(resources: str | Path | None, name: str, start: str, check: TextCheck) -> str:
@@ -74,7 +74,8 @@ def configured_start(resources: str | Path | None, name: str, start: str, check:
         return start
     path = Path(resources) / START_VALUES / f"{name}.txt"
     try:
-        data = path.read_bytes()
+        with open(path, "rb") as file:
+            data = file.read(MAX_START_TEXT + 1)  # no more: a longer file is refused unread
     except FileNotFoundError:
         return start
     except OSError as exc:

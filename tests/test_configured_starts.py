@@ -113,48 +113,95 @@ def test_the_copy_with_nothing_set_runs_as_the_original_with_the_strings_set(fmu
     assert not np.array_equal(want, drive(fmus[kind], circle, strings=False))  # the reference matters
 
 
-#: Files that must fail the instantiation: (what, bytes, what the log says).
+#: A reference both controllers take (the circle), as JSON.
+CIRCLE = b'{"kind": "circle", "radius": 1.0, "speed": 0.3, "clockwise": false}'
+#: Files that must fail the instantiation: {what: (parameter, bytes, what the log says)}. Each but
+#: the first two would be taken without the check that refuses it (what follows a NUL is not
+#: read by C; JSON allows the spaces), or is refused by that check's words only.
 BAD = {
-    "refused by its check": (b'{"kind": "spiral"}', "reference refused"),
-    "not UTF-8": (b'{"kind": "circle", "radius": 1.0\xff}', "must be UTF-8 text"),
-    "a NUL": (b'{"kind": "circle"}\0', "must be UTF-8 text"),
-    "too long": (b" " * (MAX_START_TEXT + 1), "must be UTF-8 text"),
+    "refused by its check": ("reference", b'{"kind": "spiral"}', "reference refused"),
+    "an empty relaxation": ("relaxation", b"", "relaxation refused"),
+    "a NUL": ("reference", CIRCLE + b"\0", "must be UTF-8 text"),
+    "too long": ("reference", CIRCLE + b" " * (MAX_START_TEXT + 1 - len(CIRCLE)), "must be UTF-8 text"),
+    "a byte that is no UTF-8": ("reference", CIRCLE + b"\xff", "must be UTF-8 text"),
+    "an overlong form": ("reference", CIRCLE + b"\xc0\xa0", "must be UTF-8 text"),
+    "a surrogate": ("reference", CIRCLE + b"\xed\xa0\x80", "must be UTF-8 text"),
+    "beyond U+10FFFF": ("reference", CIRCLE + b"\xf4\x90\x80\x80", "must be UTF-8 text"),
+    "a cut sequence": ("reference", CIRCLE + b"\xe2\x82", "must be UTF-8 text"),
 }
 
 
 @pytest.mark.parametrize("kind", KINDS)
 @pytest.mark.parametrize("why", list(BAD))
 def test_a_bad_configured_start_fails_the_instantiation_naming_the_file(fmus, kind, why, tmp_path) -> None:
-    data, said = BAD[why]
-    copy = configured_copy(fmus[kind], tmp_path / "bad.fmu",
-                           resources={f"{START_VALUES}/reference.txt": data})
+    name, data, said = BAD[why]
+    copy = configured_copy(fmus[kind], tmp_path / "bad.fmu", resources={f"{START_VALUES}/{name}.txt": data})
     with pytest.raises(FMIError, match="fmi2Instantiate returned Error") as refused:
         Slave(copy, "bad")
-    assert f"{START_VALUES}/reference.txt" in str(refused.value) and said in str(refused.value), refused.value
+    assert f"{START_VALUES}/{name}.txt" in str(refused.value) and said in str(refused.value), refused.value
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_a_start_of_the_largest_size_is_taken(fmus, kind, tmp_path) -> None:
+    data = CIRCLE + b" " * (MAX_START_TEXT - len(CIRCLE))  # the circle, and spaces JSON allows
+    copy = configured_copy(fmus[kind], tmp_path / "large.fmu",
+                           resources={f"{START_VALUES}/reference.txt": data})
+    with Slave(copy, "large") as s:
+        assert strings_of(s)["reference"].encode() == data
 
 
 def test_configured_copy_refuses_what_no_fmu_would_take(fmus, tmp_path: Path) -> None:
     source = fmus["MHHinfControllerNative"]
     for starts, said in (({"a1": "2.0"}, "'a1' is not a String parameter"),
                          ({"nonesuch": "x"}, "'nonesuch' is not a String parameter"),
-                         ({"reference": "a\0b"}, "without NUL"),
-                         ({"reference": " " * (MAX_START_TEXT + 1)}, "without NUL")):
+                         ({"reference": "a\0b"}, "holds U\\+0000, which XML 1.0"),
+                         ({"reference": "a\x01b"}, "holds U\\+0001"),
+                         ({"reference": "a\uffff"}, "holds U\\+FFFF"),
+                         ({"reference": "a\ud800"}, "holds U\\+D800"),
+                         ({"reference": " " * (MAX_START_TEXT + 1)}, "longer than")):
         with pytest.raises(ValueError, match=said):
             configured_copy(source, tmp_path / "refused.fmu", starts=starts)
-        assert not (tmp_path / "refused.fmu").exists()  # nothing half-written
+        assert list(tmp_path.iterdir()) == []  # nothing half-written
+
+
+def test_a_copy_may_replace_its_source_and_keeps_what_xml_can_hold(fmus, tmp_path: Path) -> None:
+    import shutil
+
+    path = Path(shutil.copy(fmus["MHHinfControllerNative"], tmp_path / "in_place.fmu"))
+    text = 'tab\tnew line\ncarriage\r\n & < > " \' é 𝄞'
+    assert configured_copy(path, path, starts={"relaxation": text}) == path
+    assert validate_fmu(str(path)) == []
+    assert {v.name: v.start for v in read_model_description(str(path)).modelVariables}["relaxation"] == text
+    assert [p.name for p in tmp_path.iterdir()] == ["in_place.fmu"]
 
 
 def test_the_native_fmu_takes_its_guid_or_a_configured_copy_of_it_only(fmus) -> None:
     md = read_model_description(str(fmus["MHHinfControllerNative"]))
-    for guid, takes in ((md.guid, True), (md.guid + GUID_SUFFIX + "0123456789abcdef", True),
-                        (md.guid + "x", False), (md.guid[:-1], False)):
+    cfg = md.guid + GUID_SUFFIX
+    forms = {md.guid: True, cfg + "0123456789abcdef": True, md.guid + "x": False, md.guid[:-1]: False,
+             cfg: False, cfg + "0123456789abcde": False, cfg + "0123456789abcdef0": False,
+             cfg + "0123456789ABCDEF": False, md.guid + "+0123456789abcdef": False}
+    for guid, takes in forms.items():
         fmu = FMU2Slave(guid=guid, unzipDirectory=str(extracted(fmus["MHHinfControllerNative"])),
                         modelIdentifier=md.coSimulation.modelIdentifier, instanceName="guid")
         try:
             fmu.instantiate()
             took = True
             fmu.freeInstance()
-        except Exception:
+        except Exception as exc:  # fmpy's words when fmi2Instantiate returns NULL
+            assert str(exc) == "Failed to instantiate model", exc
             took = False
         fmu.freeLibrary()
         assert took == takes, guid
+
+
+def test_copies_that_start_differently_have_guids_of_their_own(fmus, circle, tmp_path: Path) -> None:
+    """OMSimulator unpacks one FMU per GUID: two copies of one GUID would share a folder."""
+    source = fmus["MHHinfControllerNative"]
+    guids = {read_model_description(str(configured_copy(source, tmp_path / f"{i}.fmu", starts=starts))).guid
+             for i, starts in enumerate(({"relaxation": "ladder"}, {"relaxation": "least_r"},
+                                         {"reference": str(circle["reference"])},
+                                         {"reference": str(circle["reference"]), "relaxation": "ladder"}))}
+    assert len(guids) == 4
+    again = configured_copy(source, tmp_path / "again.fmu", starts={"relaxation": "ladder"})
+    assert read_model_description(str(again)).guid in guids  # the same configuration, the same GUID

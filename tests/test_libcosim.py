@@ -211,3 +211,27 @@ def test_a_reference_given_as_a_string_reaches_libcosim_from_the_ssp_and_the_osp
         np.testing.assert_array_equal(ssp[name], osp[name], err_msg=name)
     for var, gap in largest_gap(ssp, fmpy_run(scenario, fmu_dir, 0.2)).items():
         assert gap < CIRCLE_BOUND, f"{var}: {gap:.3g} m from the fmpy master"
+
+
+@pytest.mark.slow
+def test_the_native_osp_structure_carries_the_disturbance_as_the_native_ssp(
+    fmu_dir: Path, tmp_path: Path
+) -> None:
+    """With the native FMUs both exports run one SampledSignalNative FMU whose table is the
+    master's values of w1, w2: past the disturbance's start (15 s) libcosim gets them bitwise
+    from either, and both run to the same numbers."""
+    scenario = replace(paper(16.0), fmu_kind="native")
+    build(export_fmus(scenario), fmu_dir, log=lambda _m: None)
+    structure = export_osp(scenario, fmu_dir, tmp_path / "osp")
+    assert sorted(p.name for p in structure.parent.iterdir()) == [
+        "MHHinfControllerNative.fmu", "OspSystemStructure.xml", "SampledSignalNative.fmu",
+        "WMRPlantNative.fmu"]
+    observed = {"plant": ["x", "y", "w1", "w2"], "controller": ["tau1"]}
+    osp = run_libcosim(structure, scenario.stop_time, observed)
+    ssp = run_libcosim(export_ssp(scenario, fmu_dir, tmp_path / "n.ssp"), scenario.stop_time, observed)
+    for name in osp:
+        np.testing.assert_array_equal(osp[name], ssp[name], err_msg=name)
+    master = fmpy_run(scenario, fmu_dir, 0.2)
+    for w in ("w1", "w2"):  # libcosim's row n, t = (n + 1) h, shows the input its step used: w(n h)
+        np.testing.assert_array_equal(osp[f"plant.{w}"], master[f"plant.{w}"][:-1], err_msg=w)
+    assert np.max(np.abs(osp["plant.w1"])) > 5.0  # the disturbance is on

@@ -692,9 +692,14 @@ BAD_TABLES = {
 
 #: Configured starts of the controller's reference (fmus/native/fmi2/cosim.h FMU_START_VALUES):
 #: one it takes, and ones that must fail the instantiation.
+#: {what: (bytes, what the log says)}; but for the first, the circle the check would take.
 REFERENCE = '{"kind": "circle", "radius": 1.0, "speed": 0.3, "clockwise": false}'
-BAD_REFERENCES = {"refused": b'{"kind": "spiral"}', "not UTF-8": b'{"kind": "circle"\xc3}',
-                  "a NUL": b'{"kind": "circle"}\0', "too long": b" " * ((1 << 20) + 1)}
+BAD_REFERENCES = {
+    "refused": (b'{"kind": "spiral"}', "reference refused"),
+    "not UTF-8": (REFERENCE.encode() + b"\xc3", "must be UTF-8"),
+    "a NUL": (REFERENCE.encode() + b"\0", "must be UTF-8"),
+    "too long": (REFERENCE.encode() + b" " * ((16 << 20) + 1 - len(REFERENCE)), "must be UTF-8"),
+}
 
 
 def start_resources(folder: Path, data: bytes) -> dict[str, str]:
@@ -741,12 +746,13 @@ def test_1000_cycles_clean_under_address_and_undefined_behaviour_sanitizers(nati
                              capture_output=True, text=True, timeout=600)
         assert run.returncode == 0 and run.stdout.strip() == "done 1000", run.stderr[-4000:]
         assert "ERROR: " not in run.stderr and "runtime error" not in run.stderr, run.stderr[-4000:]
-        for why, data in BAD_REFERENCES.items():
+        for why, (data, said) in BAD_REFERENCES.items():
             bad = {**env, **start_resources(tmp_path / why.replace(" ", "_"), data), "CYCLES_LOG": "1"}
             run = subprocess.run([str(binary), *cycle_arguments(native_fmus[name], EVERY[name])], env=bad,
                                  capture_output=True, text=True, timeout=600)
             failed = run.returncode == 1 and "cycle 0: fmi2Instantiate failed" in run.stderr
-            assert failed and "start_values/reference.txt" in run.stderr, (why, run.stderr[-2000:])
+            named = "start_values/reference.txt" in run.stderr and said in run.stderr
+            assert failed and named, (why, run.stderr[-2000:])
             clean = "ERROR: " not in run.stderr and "runtime error" not in run.stderr
             assert clean, (why, run.stderr[-4000:])
     if name != SAMPLED:

@@ -184,6 +184,22 @@ def test_a_reference_string_travels_as_the_start_of_a_copy_of_the_controller(
         assert omsimulator_import(zf.read("SystemStructure.ssd"))["unread"] == []
 
 
+def test_a_users_robot_fmu_is_never_copied(fmu_dir: Path, tmp_path: Path) -> None:
+    """Only this project's FMUs read resources/start_values: a user's robot keeps its file (and
+    its GUID), while the controller of the circle runs its configured copy."""
+    import shutil
+
+    robot = Path(shutil.copy(fmu_dir / "WMRPlant.fmu", tmp_path / "UsersRobot.fmu"))
+    circle = load_scenario(SCENARIOS / "reference_circle.toml")
+    scenario = replace(circle, plant=replace(circle.plant, fmu=robot))
+    archive = export_ssp(scenario, fmu_dir, tmp_path / "user.ssp")
+    sources = {c.get("name"): c.get("source") for c in read_ssd(archive).iter(_ssd_tag("Component"))}
+    assert sources == {"plant": "resources/UsersRobot.fmu",
+                       "controller": "resources/MHHinfController_controller.fmu"}
+    with zipfile.ZipFile(archive) as zf:
+        assert zf.read("resources/UsersRobot.fmu") == robot.read_bytes()
+
+
 def test_what_ssp_cannot_hold_is_refused(fmu_dir: Path, tmp_path: Path) -> None:
     paper = load_scenario(SCENARIOS / "paper_fig4.toml")
     events = load_scenario(SCENARIOS / "fault_half_torque.toml")

@@ -16,6 +16,7 @@ of FMU accept such a GUID (the native layer checks the prefix; pythonfmu checks 
 from __future__ import annotations
 
 import hashlib
+import os
 import re
 import xml.etree.ElementTree as ET
 import zipfile
@@ -33,6 +34,11 @@ GUID_SUFFIX = "-cfg"
 _CONFIGURED = re.compile(rf"{GUID_SUFFIX}[0-9a-f]{{16}}$")
 #: The names a configured start may have (its file is named after it).
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+#: A character XML 1.0 cannot hold (its Char production), which a description's start cannot.
+_NOT_XML = re.compile("[^\t\n\r\x20-\ud7ff\ue000-\ufffd\U00010000-\U0010ffff]")
+#: The time stamp of the entries a copy writes (the earliest a zip holds): an export is the
+#: same bytes whenever it is made.
+_STAMP = (1980, 1, 1, 0, 0, 0)
 
 
 def string_parameters(description: ET.Element) -> dict[str, ET.Element]:
@@ -55,8 +61,10 @@ def configured_copy(
     module docstring). Returns ``target``.
 
     Raises ValueError for a start of a variable that is no String parameter of the FMU, whose
-    name is not an identifier, or whose text holds NUL or is longer than
-    :data:`~fmus.guard.MAX_START_TEXT` bytes (the FMUs refuse those).
+    name is not an identifier, whose text holds a character XML cannot hold (NUL among them)
+    or is longer than :data:`~fmus.guard.MAX_START_TEXT` bytes (the FMUs refuse those).
+    Nothing is written then; the copy is written beside ``target`` and moved into place
+    (``target`` may be ``fmu`` itself).
     """
     files = {f"resources/{name}": data if isinstance(data, bytes) else data.encode("utf-8")
              for name, data in (resources or {}).items()}
@@ -64,12 +72,15 @@ def configured_copy(
         description = ET.fromstring(src.read(MODEL_DESCRIPTION))
         strings = string_parameters(description)
         for name, text in (starts or {}).items():
-            data = text.encode("utf-8")
             if name not in strings or not _NAME.fullmatch(name):
                 raise ValueError(f"{fmu}: {name!r} is not a String parameter of the FMU")
-            if b"\0" in data or len(data) > MAX_START_TEXT:
-                raise ValueError(
-                    f"{fmu}: the start of {name} must be at most {MAX_START_TEXT} bytes without NUL")
+            bad = _NOT_XML.search(text)
+            if bad is not None:
+                raise ValueError(f"{fmu}: the start of {name} holds U+{ord(bad.group()):04X}, which "
+                                 "XML 1.0 (the model description) cannot hold")
+            data = text.encode("utf-8")
+            if len(data) > MAX_START_TEXT:
+                raise ValueError(f"{fmu}: the start of {name} is longer than {MAX_START_TEXT} bytes")
             strings[name].set("start", text)
             files[f"resources/{START_VALUES}/{name}.txt"] = data
         digest = hashlib.sha256(description.get("guid", "").encode())  # a copy of a copy: both steps
@@ -78,12 +89,18 @@ def configured_copy(
         base = _CONFIGURED.sub("", description.get("guid", ""))  # and one suffix
         description.set("guid", f"{base}{GUID_SUFFIX}{digest.hexdigest()[:16]}")
         files[MODEL_DESCRIPTION] = ET.tostring(description, encoding="UTF-8", xml_declaration=True)
-        with zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as dst:
-            for item in src.infolist():
-                if item.filename not in files:
-                    dst.writestr(item, src.read(item))
-            for name, data in files.items():
-                dst.writestr(name, data)
+        partial = Path(target).with_name(f".{Path(target).name}.partial-{os.getpid()}")
+        try:
+            with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as dst:
+                for item in src.infolist():
+                    if item.filename not in files:
+                        dst.writestr(item, src.read(item))
+                for name, data in files.items():
+                    dst.writestr(zipfile.ZipInfo(name, _STAMP), data, zipfile.ZIP_DEFLATED)
+        except BaseException:
+            partial.unlink(missing_ok=True)
+            raise
+    os.replace(partial, target)
     return target
 
 

@@ -239,12 +239,17 @@ def bake_strings(scenario: Scenario, sources: Mapping[str, Path], folder: Path) 
     values than its FMU's starts run by a copy of that FMU in ``folder`` that starts with them
     (:func:`cosim.export.fmu_copy.configured_copy`), ``<FMU stem>_<component>.fmu``. A tool that
     sets no String (OMSimulator) then runs the scenario as it is, and the parameter set holds no
-    String (:func:`string_starts`). Other components keep their FMU files."""
+    String (:func:`string_starts`). Other components keep their FMU files, and so does a user's
+    robot FMU (``[plant] fmu``): it need not read ``resources/start_values`` (a String it is
+    given stays in the parameter set)."""
     parameters = component_parameters(scenario, sources)
     baked = dict(sources)
     for name, path in sources.items():
+        if name == "plant" and scenario.plant.fmu is not None:
+            continue
         starts = string_starts(path)
-        changed = {k: str(v) for k, v in parameters[name].items() if k in starts and v != starts[k]}
+        changed = {k: v for k, v in parameters[name].items()
+                   if isinstance(v, str) and k in starts and v != starts[k]}
         if changed:
             baked[name] = configured_copy(path, Path(folder) / f"{path.stem}_{name}.fmu", starts=changed)
     return baked

@@ -2,8 +2,9 @@
  *
  *   fmi2_host UNZIPPED_FMU_DIR MODEL_IDENTIFIER GUID STEP N NAME=VALUE ...
  *
- * loads UNZIPPED_FMU_DIR/binaries/linux64/MODEL_IDENTIFIER.so, instantiates it as a
- * co-simulation slave, sets every NAME=VALUE (a Real, by value reference: NAME is the
+ * loads UNZIPPED_FMU_DIR/binaries/linux64/MODEL_IDENTIFIER.so (on Windows
+ * binaries/win64/MODEL_IDENTIFIER.dll), instantiates it as a co-simulation slave with the
+ * resource location file://UNZIPPED_FMU_DIR/resources (or $FMI2_HOST_RESOURCES, a file URI), sets every NAME=VALUE (a Real, by value reference: NAME is the
  * number) before initialisation ends, then does N steps of STEP seconds from t = 0 and prints
  * one CSV row per communication point: the time and the Real outputs whose value
  * references are given after "--", e.g.
@@ -15,16 +16,29 @@
  * few of the FMI 2.0 headers this host uses; a real host includes fmi2Functions.h.
  *
  * Build: cc -O2 -o fmi2_host fmi2_host.c -ldl
+ *        x86_64-w64-mingw32-gcc -O2 -o fmi2_host.exe fmi2_host.c   (win64)
  * A pythonfmu FMU needs libpython in the process: run with
  *   LD_PRELOAD=<libpython3.11.so.1.0> PYTHONEXECUTABLE=<the venv's python> ./fmi2_host ...
  * (or link the host with -lpython3.11 instead of the LD_PRELOAD).
  */
-#include <dlfcn.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#if defined(_WIN32)
+#include <windows.h>
+#define PLATFORM "win64"
+#define SUFFIX ".dll"
+#define open_library(path) ((void *)LoadLibraryA(path))
+#define find_symbol(library, name) ((void *)GetProcAddress((HMODULE)(library), name))
+#else
+#include <dlfcn.h>
 #include <unistd.h>
+#define PLATFORM "linux64"
+#define SUFFIX ".so"
+#define open_library(path) dlopen(path, RTLD_NOW | RTLD_LOCAL)
+#define find_symbol(library, name) dlsym(library, name)
+#endif
 
 typedef void *fmi2Component;
 typedef void *fmi2ComponentEnvironment;
@@ -60,7 +74,7 @@ static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status
 }
 
 static void *symbol(void *library, const char *name) {
-    void *found = dlsym(library, name);
+    void *found = find_symbol(library, name);
     if (found == NULL) {
         fprintf(stderr, "fmi2_host: no %s in the FMU's library\n", name);
         exit(1);
@@ -85,12 +99,17 @@ int main(int argc, char **argv) {
     double step = atof(argv[4]);
     int n = atoi(argv[5]);
     char path[4096], resources[4096];
-    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, model);
-    snprintf(resources, sizeof resources, "file://%s/resources", dir);
+    const char *given = getenv("FMI2_HOST_RESOURCES");
+    snprintf(path, sizeof path, "%s/binaries/" PLATFORM "/%s" SUFFIX, dir, model);
+    /* file:///C:/dir/resources on Windows, file:///dir/resources elsewhere */
+    snprintf(resources, sizeof resources, "file://%s%s/resources", dir[0] == '/' ? "" : "/", dir);
+    for (char *c = resources; *c != '\0'; ++c) {
+        if (*c == '\\') *c = '/';
+    }
 
-    void *library = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    void *library = open_library(path);
     if (library == NULL) {
-        fprintf(stderr, "fmi2_host: cannot load %s: %s\n", path, dlerror());
+        fprintf(stderr, "fmi2_host: cannot load %s\n", path);
         return 1;
     }
     Instantiate instantiate = (Instantiate)symbol(library, "fmi2Instantiate");
@@ -104,7 +123,7 @@ int main(int argc, char **argv) {
     FreeInstance free_instance = (FreeInstance)symbol(library, "fmi2FreeInstance");
 
     fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
-    fmi2Component c = instantiate("instance", fmi2CoSimulation, guid, resources, &callbacks, 0, 1);
+    fmi2Component c = instantiate("instance", fmi2CoSimulation, guid, given ? given : resources, &callbacks, 0, 1);
     if (c == NULL) {
         fprintf(stderr, "fmi2_host: fmi2Instantiate failed\n");
         return 1;

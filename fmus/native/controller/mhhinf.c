@@ -61,7 +61,7 @@ enum { MH_LEAST_R = 0, MH_JOINT = 1, MH_LADDER = 2 };
 /* the policy named by text (NULL or "": the default), or −1 */
 static int mh_policy(const char *text) {
     static const char *const names[3] = {"least_r", "joint", "ladder"};
-    if (text == NULL || text[0] == '\0') text = MH_DEFAULT_RELAXATION;
+    if (text == NULL) text = MH_DEFAULT_RELAXATION; /* "" is no policy, as in MHHinfConfig */
     for (int i = 0; i < 3; i++)
         if (!strcmp(text, names[i])) return i;
     return -1;

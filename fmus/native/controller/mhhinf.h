@@ -38,7 +38,7 @@ typedef struct {
     double lmi_margin, eps_margin, check_tol;
     double start_time;          /* t_0 of fmi2SetupExperiment [s] */
     /* S3's relaxation policy (MHHinfConfig.relaxation; appended, the fields above unchanged):
-     * "least_r", "joint" or "ladder" (NULL or "": MHHinfConfig's default, see lmi_data.h),
+     * "least_r", "joint" or "ladder" (NULL: MHHinfConfig's default, see lmi_data.h; "" is refused),
      * the ladder's step of ε and its number of rungs after ε = 0. */
     const char *relaxation;
     double eps_step;

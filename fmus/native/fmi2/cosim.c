@@ -90,16 +90,22 @@ static int resource_folder(const char *uri, char **folder) {
     return 0;
 }
 
-/* The whole of file f, NUL-terminated, into *text (its length *len): 0, or 1 (no memory or a
- * read error: errno says which). */
-static int slurp(FILE *f, char **text, size_t *len) {
+/* The whole of file f, NUL-terminated, into *text (its length *len), reading no more than
+ * max + 1 bytes: 0; 1 (no memory or a read error: errno says which); 2 (longer than max bytes). */
+static int slurp(FILE *f, size_t max, char **text, size_t *len) {
     size_t cap = 4096, n = 0;
     char *buf = (char *)malloc(cap);
     if (buf == NULL) return 1;
     for (;;) {
-        size_t got = fread(buf + n, 1, cap - 1 - n, f);
+        size_t want = cap - 1 - n, got;
+        if (want > max + 1 - n) want = max + 1 - n;
+        got = fread(buf + n, 1, want, f);
         n += got;
-        if (n < cap - 1) break;
+        if (n > max) {
+            free(buf);
+            return 2;
+        }
+        if (got < want) break; /* the end, or an error */
         if (cap > SIZE_MAX / 2) {
             free(buf);
             return 1;
@@ -124,8 +130,8 @@ static int slurp(FILE *f, char **text, size_t *len) {
     return 0;
 }
 
-int fmu_read_resource(const fmu_instance *inst, const char *relative, char **text, size_t *size, char **path,
-                      char *msg) {
+int fmu_read_resource(const fmu_instance *inst, const char *relative, size_t max, char **text, size_t *size,
+                      char **path, char *msg) {
     size_t len;
     char *file;
     FILE *f;
@@ -154,8 +160,13 @@ int fmu_read_resource(const fmu_instance *inst, const char *relative, char **tex
             snprintf(msg, FMU_MSG_LEN, "%s: cannot be read (%s)", file, strerror(errno));
         }
     } else {
+        int got;
         errno = 0;
-        if (slurp(f, text, size)) {
+        got = slurp(f, max, text, size);
+        if (got == 2) {
+            snprintf(msg, FMU_MSG_LEN, "%s: longer than %lu bytes", file, (unsigned long)max);
+            status = FMU_RESOURCE_TOO_LONG;
+        } else if (got != 0) {
             snprintf(msg, FMU_MSG_LEN, "%s: cannot be read (%s)", file, errno ? strerror(errno) : "out of memory");
         } else {
             status = FMU_RESOURCE_READ;
@@ -174,14 +185,14 @@ int fmu_read_resource(const fmu_instance *inst, const char *relative, char **tex
 static int is_utf8(const unsigned char *text, size_t n) {
     size_t i = 0;
     while (i < n) {
-        unsigned c = text[i], need, cp, k;
+        unsigned long c = text[i], need, cp, k;
         if (c < 0x80) {
             i++;
             continue;
         }
         if (c >= 0xC2 && c <= 0xDF) need = 1, cp = c & 0x1Fu;
         else if (c >= 0xE0 && c <= 0xEF) need = 2, cp = c & 0x0Fu;
-        else if (c >= 0xF0 && c <= 0xF4) need = 3, cp = c & 0x07u;
+        else if (c >= 0xF0 && c <= 0xF4) need = 3, cp = c & 0x07u; /* up to 21 bits: unsigned long */
         else return 0;
         if (n - i <= need) return 0;
         for (k = 1; k <= need; ++k) {
@@ -416,10 +427,17 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
 }
 
 /* Whether fmuGUID is this FMU's GUID, or that of a configured copy of it: the GUID, "-cfg" and
- * a digest of what was configured (cosim/export/fmu_copy.py; the copy's description differs). */
+ * 16 lower-case hex digits of a digest of what was configured (cosim/export/fmu_copy.py; the
+ * copy's description differs). */
 static int guid_matches(const char *given, const char *own) {
-    size_t n = strlen(own);
-    return given != NULL && strncmp(given, own, n) == 0 && (given[n] == '\0' || strncmp(given + n, "-cfg", 4) == 0);
+    size_t n = strlen(own), i;
+    if (given == NULL || strncmp(given, own, n) != 0) return 0;
+    if (given[n] == '\0') return 1;
+    if (strncmp(given + n, "-cfg", 4) != 0 || strlen(given + n + 4) != 16) return 0;
+    for (i = n + 4; given[i] != '\0'; ++i) {
+        if (!((given[i] >= '0' && given[i] <= '9') || (given[i] >= 'a' && given[i] <= 'f'))) return 0;
+    }
+    return 1;
 }
 
 /* Read the configured String starts (FMU_START_VALUES) into inst->start_text and inst->text;
@@ -441,12 +459,12 @@ static int read_configured_starts(fmu_instance *inst, char *msg) {
             return 1;
         }
         sprintf(relative, "%s%s.txt", FMU_START_VALUES, var->name);
-        got = fmu_read_resource(inst, relative, &text, &size, &path, msg);
+        got = fmu_read_resource(inst, relative, FMU_MAX_START_TEXT, &text, &size, &path, msg);
         free(relative);
-        if (got == FMU_RESOURCE_READ && (size > FMU_MAX_START_TEXT || strlen(text) != size ||
-                                         !is_utf8((const unsigned char *)text, size))) {
-            snprintf(msg, FMU_MSG_LEN, "%s: the start value of %s must be UTF-8 text of at most %u bytes without NUL",
-                     path, var->name, FMU_MAX_START_TEXT);
+        if (got == FMU_RESOURCE_TOO_LONG ||
+            (got == FMU_RESOURCE_READ && (strlen(text) != size || !is_utf8((const unsigned char *)text, size)))) {
+            snprintf(msg, FMU_MSG_LEN, "%s: the start value of %s must be UTF-8 text of at most %lu bytes without NUL",
+                     path, var->name, (unsigned long)FMU_MAX_START_TEXT);
             got = FMU_RESOURCE_FAILED;
         }
         free(path);

@@ -128,7 +128,7 @@ void fmu_refuse(fmu_instance *inst, const char *format, ...)
     ;
 
 /* Configured String starts: a String parameter whose file <resources>/start_values/<name>.txt
- * exists starts with that file's text (UTF-8, no NUL, at most FMU_MAX_START_TEXT bytes), at
+ * exists starts with that file's text (UTF-8, no NUL, at most FMU_MAX_START_TEXT bytes, 16 MiB), at
  * fmi2Instantiate and at every fmi2Reset, instead of its start in the model's table. The file
  * is checked as fmi2SetString would check the text; a file that cannot be read or is refused
  * fails fmi2Instantiate, logged with the file's path and why. (A host that sets no String, such
@@ -136,17 +136,19 @@ void fmu_refuse(fmu_instance *inst, const char *format, ...)
  * of an FMU, its modelDescription.xml start changed to match, and its GUID this FMU's followed
  * by "-cfg" and a digest, which fmi2Instantiate accepts.) fmus/guard.py does the same. */
 #define FMU_START_VALUES "start_values/"
-#define FMU_MAX_START_TEXT (1u << 20)
+#define FMU_MAX_START_TEXT ((size_t)16 << 20)
 
 /* Results of fmu_read_resource. */
-enum { FMU_RESOURCE_READ = 0, FMU_RESOURCE_ABSENT = 1, FMU_RESOURCE_FAILED = 2 };
+enum { FMU_RESOURCE_READ = 0, FMU_RESOURCE_ABSENT = 1, FMU_RESOURCE_FAILED = 2, FMU_RESOURCE_TOO_LONG = 3 };
 
 /* The file <resources>/<relative> whole, NUL-terminated, into *text (its length *size; the
- * caller frees it): FMU_RESOURCE_READ; FMU_RESOURCE_ABSENT where the instance has no resource
- * folder or the file does not exist; FMU_RESOURCE_FAILED (msg: the path and why). *path, if
- * path is not NULL, gets the file's path (the caller frees it) in every case but no memory. */
-int fmu_read_resource(const fmu_instance *inst, const char *relative, char **text, size_t *size, char **path,
-                      char *msg);
+ * caller frees it), reading at most max + 1 bytes of it: FMU_RESOURCE_READ;
+ * FMU_RESOURCE_ABSENT where the instance has no resource folder or the file does not exist;
+ * FMU_RESOURCE_FAILED (msg: the path and why) or FMU_RESOURCE_TOO_LONG (longer than max bytes;
+ * msg says so). *path, if path is not NULL, gets the file's path (the caller frees it), or NULL
+ * where the instance has no resource folder or there was no memory for it. */
+int fmu_read_resource(const fmu_instance *inst, const char *relative, size_t max, char **text, size_t *size,
+                      char **path, char *msg);
 
 /* Whether times a and b [s] are the same instant (plant_models/timing.py same_instant). */
 int fmu_same_instant(double a, double b);

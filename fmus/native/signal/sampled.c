@@ -139,10 +139,13 @@ static int read_table(table *tab, const fmu_instance *inst, char *msg) {
     const char *line, *stop;
     double *row = NULL;
     long number = 0;
-    int status = 1, got = fmu_read_resource(inst, SAMPLES_CSV, &text, &size, &path, msg);
+    int status = 1, got = fmu_read_resource(inst, SAMPLES_CSV, (size_t)-1 / 2, &text, &size, &path, msg);
     if (got == FMU_RESOURCE_ABSENT && path != NULL) {
         snprintf(msg, FMU_MSG_LEN, "%s: cannot be read (%s): the samples of the signals are this resource", path,
                  strerror(ENOENT));
+    } else if (got != FMU_RESOURCE_READ) {
+        size_t n = strlen(msg);
+        snprintf(msg + n, FMU_MSG_LEN - n, ": the samples of the signals are this resource");
     }
     if (got != FMU_RESOURCE_READ) {
         goto done;
