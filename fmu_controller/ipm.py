@@ -13,7 +13,7 @@ is reported, and the caller hands that instance to Clarabel, which decides.
 
 Without the compiled library (sources run without installing, no C compiler at install),
 :func:`load` returns None and the controller uses Clarabel alone. Built and run on Linux x86-64
-only so far.
+(and, in the native controller FMU, as a win64 DLL under Wine).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 /* A primal-dual interior-point method for small semidefinite programs: the controller's
  * solver for (31) (built by setup.py, called through ctypes by fmu_controller/ipm.py; built
- * and run on Linux x86-64 only so far).
+ * and run on Linux x86-64, and in the native controller FMU as a win64 DLL under Wine).
  *
  *     minimise  cᵀx   subject to   G x + s = h,   s ∈ K = S₊^{n_1} × … × S₊^{n_p}
  *
@@ -583,12 +583,48 @@ static void into_cone(const Problem *P, double *v) {
  *   info (6,): iterations, primal objective, dual objective, primal and dual residual, sᵀz.
  * Returns one of the IPM_* codes.
  */
+#if defined(__GNUC__)
+__attribute__((noinline)) /* the call is what keeps the solve's arithmetic after the fldcw */
+#endif
+static int ipm_solve(int n, int m, int nblocks, const int *sizes, const int *colptr, const int *rowidx,
+                     const double *val, const double *h, const double *c, const double *settings, double *x,
+                     double *s, double *z, double *info);
+
+/* The x87 unit's precision control: long double (ext) has its 64-bit mantissa only while the
+ * control word says so. Linux starts every thread so; Windows' default is 53 bits (control word
+ * 0x27F; a mingw-w64 host linked with CRT_fp8.o starts so too, tests/test_win64.py), and any
+ * host may set it as it likes. With GCC or Clang on x86 the solve sets 64 bits and puts the
+ * host's control word back (tests/test_ipm.py); with MSVC long double is double, and nothing is
+ * done. (On i386, where double arithmetic is x87 too, the whole solve then runs extended.) */
+#if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__))
+static unsigned short x87_extended(void) {
+    unsigned short old, extended;
+    __asm__ __volatile__("fnstcw %0" : "=m"(old) : : "memory");
+    extended = (unsigned short)(old | 0x300u); /* precision control 11: 64-bit mantissa */
+    __asm__ __volatile__("fldcw %0" : : "m"(extended) : "memory");
+    return old;
+}
+static void x87_restore(unsigned short old) { __asm__ __volatile__("fldcw %0" : : "m"(old) : "memory"); }
+#else
+static unsigned short x87_extended(void) { return 0; }
+static void x87_restore(unsigned short old) { (void)old; }
+#endif
+
 #if defined(_WIN32)
 __declspec(dllexport)
 #endif
 int sdp_ipm_solve(int n, int m, int nblocks, const int *sizes, const int *colptr, const int *rowidx,
                   const double *val, const double *h, const double *c, const double *settings, double *x,
                   double *s, double *z, double *info) {
+    unsigned short control = x87_extended();
+    int status = ipm_solve(n, m, nblocks, sizes, colptr, rowidx, val, h, c, settings, x, s, z, info);
+    x87_restore(control);
+    return status;
+}
+
+static int ipm_solve(int n, int m, int nblocks, const int *sizes, const int *colptr, const int *rowidx,
+                     const double *val, const double *h, const double *c, const double *settings, double *x,
+                     double *s, double *z, double *info) {
     for (int i = 0; i < 6; i++) info[i] = (i == 0) ? 0.0 : NAN; /* until an iterate has them */
     if (n < 1 || n > MAX_VARS || nblocks < 1 || m < 1 || colptr[0] != 0) return IPM_BAD_INPUT;
     int total = 0, nu = 0;
@@ -731,7 +767,10 @@ int sdp_ipm_solve(int n, int m, int nblocks, const int *sizes, const int *colptr
         newton_scaled(&P, LH, rx, rzs, qa, dxa, dsa, dza);
         double alpha = step_to_boundary(&P, dsa, dza, 1.0);
         double dsdz = dot(m, dsa, dza);
-        double sigma = pow(fmin(1.0, fmax(0.0, 1.0 - alpha + dsdz / gap * alpha * alpha)), 3.0);
+        /* σ = ρ³ by two products, not pow(ρ, 3): C libraries round pow differently (glibc's is
+         * correctly rounded, mingw-w64's is not), and the LMI turns that last bit into 1e-6 N·m
+         * of torque; the products give every platform the same bits */
+        double rho = fmin(1.0, fmax(0.0, 1.0 - alpha + dsdz / gap * alpha * alpha)), sigma = rho * rho * rho;
 
         /* corrector: λ∘(Δs̃ + Δz̃) = −λ∘λ + σμ e − Δs̃ₐ∘Δz̃ₐ, solved for q by λ∘q = d */
         for (int k = 0; k < nblocks; k++) {

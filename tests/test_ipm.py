@@ -4,6 +4,10 @@ built with the package, right on problems with known optima, the same optimum as
 
 from __future__ import annotations
 
+import ctypes
+import platform
+import shutil
+import subprocess
 import zipfile
 from pathlib import Path
 
@@ -320,3 +324,46 @@ def test_same_optimum_as_clarabel_away_from_the_paper_weights() -> None:
             # differ by up to 3.1e-6 (relative), cvxpy at 1e-10 between them
             assert a.r == pytest.approx(b.r, rel=1e-5)
     assert solved > 10
+
+
+X87 = """
+unsigned short x87_get(void) { unsigned short w; __asm__ __volatile__("fnstcw %0" : "=m"(w)); return w; }
+void x87_set(unsigned short w) { __asm__ __volatile__("fldcw %0" : : "m"(w)); }
+"""
+
+
+@pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64") or shutil.which("cc") is None,
+                    reason="the x87 unit of x86-64, and cc")
+def test_the_solve_does_not_depend_on_the_hosts_x87_precision(tmp_path: Path) -> None:
+    """A host may leave the x87 precision control at 53 bits (Windows' default): the method sets
+    the 64-bit mantissa its long double arithmetic needs for the solve and puts the host's
+    control word back. The same points, bitwise, either way."""
+    (tmp_path / "x87.c").write_text(X87)
+    subprocess.run(["cc", "-O2", "-fPIC", "-shared", "-o", str(tmp_path / "x87.so"), str(tmp_path / "x87.c")],
+                   check=True)
+    x87 = ctypes.CDLL(str(tmp_path / "x87.so"))
+    x87.x87_get.restype = ctypes.c_ushort
+    x87.x87_set.argtypes = [ctypes.c_ushort]
+    lmi = HinfLMI(ErrorModel.from_parameters(P, (2, 2, 0.7, 0.5, 0.5)), 1.0, 2.0, 1.0, 1e-6, 1e-7)
+    cases = _instances()
+
+    def points() -> list[tuple]:
+        out = []
+        for data in cases:
+            sol = lmi.solve(data, native=True)
+            out.append((sol.status, sol.solver, sol.iterations, None if sol.Q is None else sol.Q.tobytes(),
+                        None if sol.Y is None else sol.Y.tobytes(), sol.g, sol.r))
+        return out
+
+    own = x87.x87_get()
+    assert own & 0x300 == 0x300  # this process: 64-bit precision, as Linux starts it
+    extended = points()
+    double = (own & ~0x300) | 0x200  # precision control 10: a 53-bit mantissa
+    x87.x87_set(double)
+    try:
+        at_53 = points()
+        assert x87.x87_get() == double  # the host's control word is put back
+    finally:
+        x87.x87_set(own)
+    assert [p[1] for p in extended].count("sdp_ipm") >= 3  # the method solved some itself
+    assert at_53 == extended

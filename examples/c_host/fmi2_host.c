@@ -4,7 +4,8 @@
  *
  * loads UNZIPPED_FMU_DIR/binaries/linux64/MODEL_IDENTIFIER.so (on Windows
  * binaries/win64/MODEL_IDENTIFIER.dll), instantiates it as a co-simulation slave with the
- * resource location file://UNZIPPED_FMU_DIR/resources (or $FMI2_HOST_RESOURCES, a file URI), sets every NAME=VALUE (a Real, by value reference: NAME is the
+ * resource location file://UNZIPPED_FMU_DIR/resources (DIR absolute; or $FMI2_HOST_RESOURCES,
+ * a file URI), sets every NAME=VALUE (a Real, by value reference: NAME is the
  * number) before initialisation ends, then does N steps of STEP seconds from t = 0 and prints
  * one CSV row per communication point: the time and the Real outputs whose value
  * references are given after "--", e.g.
@@ -31,6 +32,7 @@
 #define SUFFIX ".dll"
 #define open_library(path) ((void *)LoadLibraryA(path))
 #define find_symbol(library, name) ((void *)GetProcAddress((HMODULE)(library), name))
+#define load_failed(path) fprintf(stderr, "fmi2_host: cannot load %s: error %lu\n", path, (unsigned long)GetLastError())
 #else
 #include <dlfcn.h>
 #include <unistd.h>
@@ -38,6 +40,7 @@
 #define SUFFIX ".so"
 #define open_library(path) dlopen(path, RTLD_NOW | RTLD_LOCAL)
 #define find_symbol(library, name) dlsym(library, name)
+#define load_failed(path) fprintf(stderr, "fmi2_host: cannot load %s: %s\n", path, dlerror())
 #endif
 
 typedef void *fmi2Component;
@@ -101,15 +104,22 @@ int main(int argc, char **argv) {
     char path[4096], resources[4096];
     const char *given = getenv("FMI2_HOST_RESOURCES");
     snprintf(path, sizeof path, "%s/binaries/" PLATFORM "/%s" SUFFIX, dir, model);
-    /* file:///C:/dir/resources on Windows, file:///dir/resources elsewhere */
-    snprintf(resources, sizeof resources, "file://%s%s/resources", dir[0] == '/' ? "" : "/", dir);
-    for (char *c = resources; *c != '\0'; ++c) {
-        if (*c == '\\') *c = '/';
+    /* file:///C:/dir/resources on Windows, file:///dir/resources elsewhere (DIR absolute), each
+     * byte but the unreserved ones and / : percent-encoded, as RFC 3986 wants */
+    size_t at = (size_t)snprintf(resources, sizeof resources, "file://%s", dir[0] == '/' ? "" : "/");
+    for (const char *c = dir; *c != '\0' && at + 14 < sizeof resources; ++c) {
+        unsigned char b = (unsigned char)(*c == '\\' ? '/' : *c);
+        if ((b >= 'A' && b <= 'Z') || (b >= 'a' && b <= 'z') || (b >= '0' && b <= '9') || strchr("-._~/:", b)) {
+            resources[at++] = (char)b;
+        } else {
+            at += (size_t)snprintf(resources + at, sizeof resources - at, "%%%02X", b);
+        }
     }
+    snprintf(resources + at, sizeof resources - at, "/resources");
 
     void *library = open_library(path);
     if (library == NULL) {
-        fprintf(stderr, "fmi2_host: cannot load %s\n", path);
+        load_failed(path);
         return 1;
     }
     Instantiate instantiate = (Instantiate)symbol(library, "fmi2Instantiate");
