@@ -6,7 +6,8 @@ tests (benchmarks/mutation_c.py; docs/control_quality.md):
   exactly, Q with one eigenvalue just below 0, r beyond its bound, and none);
 - relaxation NULL is MHHinfConfig's default policy and "" is refused, as MHHinfConfig refuses it;
 - the state of a core that never evaluated (k = 0, status 0) is a state set_state takes;
-- conic_data takes the four forms only.
+- conic_data takes the four forms only;
+- a sampling instant is t_k to the tolerance of plant_models.timing, no wider.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from fmu_controller.config import MHHinfConfig
 from fmu_controller.lmi import LMISolution, unpack
 from fmus.native.controller import binding
 from plant_models import RobotParameters
+from plant_models.timing import same_instant
 from tests.test_native_core import _core, _instance, _python_lmi
 
 #: The paper's first measurement (ξ_d(0) + [0, −1, π/10, 0.6, 0.4], rounded), held.
@@ -101,3 +103,18 @@ def test_conic_data_takes_the_four_forms_only(lib) -> None:
     for form in (-1, 4, 5):
         with pytest.raises(binding.NativeError, match="bad form"):
             core.conic_data(form, A, x_e, u_max, None, None)
+
+
+def test_a_sampling_instant_is_the_same_instant_to_plant_models_timing(lib) -> None:
+    """Times within TIME_TOL·max(1, |t|) of t_k are t_k (plant_models.timing.same_instant); a time
+    just beyond is past t_k, which skipped the instant: refused."""
+    for late, same in ((0.5e-9, True), (1.5e-9, False)):
+        assert same_instant(0.2 + late, 0.2) is same
+        core = _core(lib)
+        core.evaluate(0.0, XI0)
+        if same:
+            out = core.evaluate(0.2 + late, XI0)
+            assert out.solves >= 1  # the LMI of the instant t_1 was solved
+        else:
+            with pytest.raises(binding.NativeError, match=r"sampling instant t_1 = 0.2 s was skipped"):
+                core.evaluate(0.2 + late, XI0)
