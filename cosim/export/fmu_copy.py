@@ -51,6 +51,13 @@ def string_parameters(description: ET.Element) -> dict[str, ET.Element]:
     return found
 
 
+def string_starts(fmu: Path) -> dict[str, str]:
+    """{name: start} of the String parameters of an FMU file's model description."""
+    with zipfile.ZipFile(fmu) as zf:
+        description = ET.fromstring(zf.read(MODEL_DESCRIPTION))
+    return {name: element.get("start", "") for name, element in string_parameters(description).items()}
+
+
 def configured_copy(
     fmu: Path, target: Path, resources: Mapping[str, str | bytes] | None = None,
     starts: Mapping[str, str] | None = None,

@@ -26,13 +26,12 @@ from __future__ import annotations
 
 import os
 import subprocess
-import sys
-import sysconfig
 from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 
+from cosim.export.ecos import ecos_env
 from cosim.export.tools import find_binary
 
 #: How long a run may take [s] (the paper's 50 s run with the native FMUs: about 1.4 s here).
@@ -56,12 +55,10 @@ def why_unavailable() -> str | None:
 
 
 def pythonfmu_environment() -> dict[str, str]:
-    """What a C host needs to load this project's pythonfmu FMUs (docs/import_guide.md): the very
-    libpython of this interpreter preloaded, this interpreter as PYTHONEXECUTABLE, its folder
-    first on PATH."""
-    library = Path(sysconfig.get_config_var("LIBDIR") or "") / (sysconfig.get_config_var("LDLIBRARY") or "")
-    return {"LD_PRELOAD": str(library), "PYTHONEXECUTABLE": sys.executable,
-            "PATH": str(Path(sys.executable).parent)}
+    """What a C host needs to load this project's pythonfmu FMUs (docs/import_guide.md): the
+    variables of :func:`cosim.export.ecos.ecos_env` alone (this interpreter's libpython
+    preloaded, this interpreter as PYTHONEXECUTABLE, its folder first on PATH)."""
+    return ecos_env(base={})
 
 
 def run_omsimulator(

@@ -68,7 +68,7 @@ from pathlib import Path
 
 from cosim.engine import initial_state, make_reference
 from cosim.export.ecos import SSC_NS, SSD_NS, add_parameter_set, fmu_variable_types
-from cosim.export.fmu_copy import configured_copy, with_samples
+from cosim.export.fmu_copy import configured_copy, string_starts, with_samples
 from cosim.export.sampled_signal import SampleTable, samples
 from cosim.export.signal_source import SignalSource
 from cosim.scenario.format import Scenario
@@ -332,16 +332,6 @@ def _add_connections(system: ET.Element, links: Sequence[Link]) -> None:
         )
 
 
-def string_starts(fmu: Path) -> dict[str, str]:
-    """{name: start} of the String variables of an FMU's model description. The export leaves
-    out a String parameter whose value is its start value: OMSimulator sets no String (its
-    importer logs an error for each) and every other tool starts from that value anyway."""
-    with zipfile.ZipFile(fmu) as zf:
-        root = ET.fromstring(zf.read("modelDescription.xml"))
-    return {sv.get("name", ""): child.get("start", "") for sv in root.iter("ScalarVariable")
-            for child in sv if child.tag == "String"}
-
-
 def system_structure(scenario: Scenario, sources: Mapping[str, Path]) -> ET.ElementTree:
     """The SystemStructure.ssd of ``scenario`` whose components run the FMU files ``sources``."""
     links = [*scenario.links, *source_links(scenario)]
@@ -354,6 +344,8 @@ def system_structure(scenario: Scenario, sources: Mapping[str, Path]) -> ET.Elem
     elements = ET.SubElement(system, _ssd("Elements"))
     for name, path in sources.items():
         component = _add_component(elements, name, f"resources/{path.name}", connectors[name])
+        # a String at its FMU's start is left out: OMSimulator sets no String (its importer logs
+        # an error for each), and every other tool starts from that value anyway
         starts = string_starts(path)
         values = {k: v for k, v in parameters[name].items() if not (k in starts and v == starts[k])}
         add_parameter_set(component, PARAMETER_SET, values, fmu_variable_types(path), name)

@@ -133,28 +133,38 @@ static int slurp(FILE *f, size_t max, char **text, size_t *len) {
     return 0;
 }
 
-/* Whether text[0 .. n) is UTF-8 (no overlong forms, no surrogates, at most U+10FFFF). */
+/* The code point that starts at text[*i] (of n bytes) if it is UTF-8 (no overlong form, no
+ * surrogate, at most U+10FFFF): 1, *cp set and *i past it; else 0. */
+static int utf8_next(const unsigned char *text, size_t n, size_t *i, unsigned long *cp) {
+    unsigned long c = text[*i], need, k, v; /* up to 21 bits: unsigned long */
+    if (c < 0x80) {
+        *cp = c;
+        *i += 1;
+        return 1;
+    }
+    if (c >= 0xC2 && c <= 0xDF) need = 1, v = c & 0x1Fu;
+    else if (c >= 0xE0 && c <= 0xEF) need = 2, v = c & 0x0Fu;
+    else if (c >= 0xF0 && c <= 0xF4) need = 3, v = c & 0x07u;
+    else return 0;
+    if (n - *i <= need) return 0;
+    for (k = 1; k <= need; ++k) {
+        if ((text[*i + k] & 0xC0u) != 0x80u) return 0;
+        v = (v << 6) | (text[*i + k] & 0x3Fu);
+    }
+    if ((need == 2 && (v < 0x800 || (v >= 0xD800 && v <= 0xDFFF))) || (need == 3 && (v < 0x10000 || v > 0x10FFFF))) {
+        return 0;
+    }
+    *cp = v;
+    *i += need + 1;
+    return 1;
+}
+
+/* Whether text[0 .. n) is UTF-8 (utf8_next's). */
 static int is_utf8(const unsigned char *text, size_t n) {
     size_t i = 0;
+    unsigned long cp;
     while (i < n) {
-        unsigned long c = text[i], need, cp, k;
-        if (c < 0x80) {
-            i++;
-            continue;
-        }
-        if (c >= 0xC2 && c <= 0xDF) need = 1, cp = c & 0x1Fu;
-        else if (c >= 0xE0 && c <= 0xEF) need = 2, cp = c & 0x0Fu;
-        else if (c >= 0xF0 && c <= 0xF4) need = 3, cp = c & 0x07u; /* up to 21 bits: unsigned long */
-        else return 0;
-        if (n - i <= need) return 0;
-        for (k = 1; k <= need; ++k) {
-            if ((text[i + k] & 0xC0u) != 0x80u) return 0;
-            cp = (cp << 6) | (text[i + k] & 0x3Fu);
-        }
-        if ((need == 2 && (cp < 0x800 || (cp >= 0xD800 && cp <= 0xDFFF))) || (need == 3 && (cp < 0x10000 || cp > 0x10FFFF))) {
-            return 0;
-        }
-        i += need + 1;
+        if (!utf8_next(text, n, &i, &cp)) return 0;
     }
     return 1;
 }
@@ -164,18 +174,15 @@ static int is_utf8(const unsigned char *text, size_t n) {
  * folder with other characters needs _wfopen and the path in UTF-16 (a path that is not UTF-8
  * goes to fopen as it is). */
 static FILE *open_for_reading(const char *path) {
+    const unsigned char *bytes = (const unsigned char *)path;
     size_t n = strlen(path), i = 0, k = 0;
+    unsigned long cp;
     wchar_t *wide;
     FILE *f;
-    if (!is_utf8((const unsigned char *)path, n) || (wide = (wchar_t *)malloc((n + 1) * sizeof(wchar_t))) == NULL) {
+    if (!is_utf8(bytes, n) || (wide = (wchar_t *)malloc((n + 1) * sizeof(wchar_t))) == NULL) {
         return fopen(path, "rb");
     }
-    while (i < n) { /* valid UTF-8: a code point of 1 to 4 bytes, as is_utf8 read it */
-        unsigned long c = (unsigned char)path[i], cp;
-        size_t need = c < 0x80 ? 0 : c < 0xE0 ? 1 : c < 0xF0 ? 2 : 3, j;
-        cp = need == 0 ? c : need == 1 ? (c & 0x1Fu) : need == 2 ? (c & 0x0Fu) : (c & 0x07u);
-        for (j = 1; j <= need; ++j) cp = (cp << 6) | ((unsigned char)path[i + j] & 0x3Fu);
-        i += need + 1;
+    while (i < n && utf8_next(bytes, n, &i, &cp)) { /* every one, is_utf8 said */
         if (cp >= 0x10000ul) { /* a surrogate pair */
             cp -= 0x10000ul;
             wide[k++] = (wchar_t)(0xD800u + (cp >> 10));
@@ -571,8 +578,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     inst->value = (double *)calloc(cls->n_variables ? cls->n_variables : 1, sizeof(double));
     inst->text = (char **)calloc(cls->n_variables ? cls->n_variables : 1, sizeof(char *));
     inst->start_text = (char **)calloc(cls->n_variables ? cls->n_variables : 1, sizeof(char *));
-    if (inst->name == NULL || inst->value == NULL || inst->text == NULL || inst->start_text == NULL ||
-        restart_texts(inst) != 0) {
+    if (inst->name == NULL || inst->value == NULL || inst->text == NULL || inst->start_text == NULL) {
         early_log(logger, env, name, "out of memory");
         free_instance(inst);
         return NULL;
