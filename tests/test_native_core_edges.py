@@ -7,18 +7,31 @@ tests (benchmarks/mutation_c.py; docs/control_quality.md):
 - relaxation NULL is MHHinfConfig's default policy and "" is refused, as MHHinfConfig refuses it;
 - the state of a core that never evaluated (k = 0, status 0) is a state set_state takes;
 - conic_data takes the four forms only;
-- a sampling instant is t_k to the tolerance of plant_models.timing, no wider.
+- a sampling instant is t_k to the tolerance of plant_models.timing, no wider;
+- infeasibility decided without Clarabel: sdp_ipm's dual iterate is taken as a certificate at
+  any scale, and refused when hᵀy ≥ 0, not finite, or beyond either tolerance by half of it
+  (Gᵀy in the first, r's and the last column; the cone in every block), the tolerance's own
+  half taken;
+- the point taken when sdp_ipm gives no checked optimum: every branch of mh_solve's rule
+  (an "optimal" point the check refuses, in either run; the checked last iterate of lower
+  cost; none), the very point and verdict;
+- the last two under AddressSanitizer and UBSan (slow).
 """
 
 from __future__ import annotations
 
+import os
 import shutil
+import subprocess
+import sys
+from pathlib import Path
 
+import cvxpy as cp
 import numpy as np
 import pytest
 
 from fmu_controller.config import MHHinfConfig
-from fmu_controller.lmi import LMISolution, unpack
+from fmu_controller.lmi import LMIData, LMISolution, unpack
 from fmus.native.controller import binding
 from plant_models import RobotParameters
 from plant_models.timing import same_instant
@@ -28,11 +41,17 @@ from tests.test_native_core import _core, _instance, _python_lmi
 XI0 = np.array([0.0, -1.0, 0.44, 0.89, 0.4])
 
 
+#: With MHHINF_SANITIZE=1 the core is built with AddressSanitizer and UBSan (whose runtimes the
+#: process must then preload: test_the_new_entry_points_run_clean_under_the_sanitisers does both).
+SANITIZE = ("-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g")
+
+
 @pytest.fixture(scope="module")
 def lib(tmp_path_factory: pytest.TempPathFactory):
     if shutil.which("cc") is None:
         pytest.skip("no C compiler")
-    return binding.load(binding.build(tmp_path_factory.mktemp("native_core_edges")))
+    extra = SANITIZE if os.environ.get("MHHINF_SANITIZE") == "1" else ()
+    return binding.load(binding.build(tmp_path_factory.mktemp("native_core_edges"), extra))
 
 
 def test_the_check_counts_each_violation_as_python_does(lib) -> None:
@@ -118,3 +137,342 @@ def test_a_sampling_instant_is_the_same_instant_to_plant_models_timing(lib) -> N
         else:
             with pytest.raises(binding.NativeError, match=r"sampling instant t_1 = 0.2 s was skipped"):
                 core.evaluate(0.2 + late, XI0)
+
+
+# -- infeasibility decided without Clarabel: the check of sdp_ipm's certificate ----------------
+#: The tolerances of mh_infeasible (mhhinf.c): ‖Gᵀy‖∞ ≤ CERT_RESIDUAL·max(1, |G|max) and every
+#: block's least eigenvalue ≥ −CERT_CONE·max(1, ‖y‖∞), for y = z/(−hᵀz).
+CERT_RESIDUAL, CERT_CONE = 1e-7, 1e-9
+
+
+#: The instances: (seed, (with (12e), bounded), r_max), r_max None for half the least r. With
+#: r ≤ 1e-4 the bound r_max·y_0 is a small part of hᵀy; at half the least r it is about 1.8
+#: times −hᵀy, so that a test that left the first row out of hᵀy would be seen.
+INFEASIBLE = [(0, (False, True), 1e-4), (1, (True, True), 1e-4), (0, (False, True), None)]
+
+
+def _infeasible_instance(lib, seed: int, key: tuple[bool, bool], r_max: float | None):
+    """A bounded instance made infeasible by r ≤ r_max (x_eᵀQ⁻¹x_e ≤ r with Q bounded by (12b)),
+    the core's conic data of it as a dense G (m, n), h (m,), the block sizes, and sdp_ipm's dual
+    iterate z there (it calls the instance likely infeasible)."""
+    cfg, robot = MHHinfConfig(), RobotParameters()
+    core, lmi = _core(lib, cfg, robot), _python_lmi(cfg, robot)
+    data = _instance(np.random.default_rng(seed), key, dense=False)
+    if r_max is None:
+        least = lmi.solve(LMIData(data.A, data.x_e, data.u_max, data.dissipation, None))
+        assert least.ok
+        r_max = 0.5 * least.r
+    data = LMIData(data.A, data.x_e, data.u_max, data.dissipation, r_max)
+    form, number = lmi._forms[key], 2 * key[0] + key[1]
+    values, h, _ = core.conic_data(number, data.A, data.x_e, data.u_max, data.r_max, data.dissipation)
+    code, _, _ = form._ipm.solve(values, h)
+    assert code == 3  # IPM_INFEASIBLE: sdp_ipm's verdict, which the core then checks
+    G = np.zeros((h.size, form.n_vars))
+    for j in range(form.n_vars):
+        G[form.indices[form.indptr[j] : form.indptr[j + 1]], j] = values[form.indptr[j] : form.indptr[j + 1]]
+    sizes = [1] * (int(key[0]) + int(key[1])) + list(lmi.form.sizes)
+
+    def certified(y: np.ndarray) -> bool:
+        return core.certifies_infeasible(
+            number, data.A, data.x_e, data.u_max, data.r_max, data.dissipation, y
+        )
+
+    return certified, G, h, sizes, form._ipm._z.copy()
+
+
+def _blocks(y: np.ndarray, sizes: list[int]) -> list[np.ndarray]:
+    """The symmetric matrices of y's blocks (svec: upper triangle by columns, off-diagonal ×√2)."""
+    out, off = [], 0
+    for n in sizes:
+        M = np.zeros((n, n))
+        rows, cols = np.triu_indices(n)
+        order = np.lexsort((rows, cols))  # column by column
+        v = y[off : off + n * (n + 1) // 2]
+        M[rows[order], cols[order]] = v
+        M = M + M.T - np.diag(np.diag(M))
+        M[~np.eye(n, dtype=bool)] /= np.sqrt(2.0)
+        out.append(M)
+        off += n * (n + 1) // 2
+    return out
+
+
+def _least_eig(y: np.ndarray, sizes: list[int]) -> float:
+    return min(float(np.linalg.eigvalsh(M)[0]) for M in _blocks(y, sizes))
+
+
+def _certificate(h: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """sdp_ipm's dual iterate scaled to hᵀy = −1: y ∈ K, Gᵀy ≈ 0 (on K's boundary: every
+    certificate of these instances has a singular block)."""
+    return z / -(h @ z)
+
+
+def _svec_of(M, n: int):
+    rows, cols = np.triu_indices(n)
+    order = np.lexsort((rows, cols))
+    return cp.hstack(
+        [M[i, j] * (1.0 if i == j else np.sqrt(2.0)) for i, j in zip(rows[order], cols[order], strict=True)]
+    )
+
+
+def _cone_direction_moving_one_column(G: np.ndarray, h: np.ndarray, sizes: list[int], j: int) -> np.ndarray:
+    """w ∈ K with hᵀw = 0 and Gᵀw largest in column j, every other column at most 0.2 of it
+    (cvxpy): y + t·w stays in K and spoils only (Gᵀy)_j."""
+    Ms = [cp.Variable((n, n), symmetric=True) for n in sizes]
+    w = cp.hstack([_svec_of(M, n) for M, n in zip(Ms, sizes, strict=True)])
+    g = G.T @ w
+    others = [k for k in range(G.shape[1]) if k != j]
+    problem = cp.Problem(
+        cp.Maximize(g[j]),
+        [h @ w == 0, cp.abs(g[others]) <= 0.2 * g[j], cp.norm(w, "inf") <= 1] + [M >> 0 for M in Ms],
+    )
+    problem.solve()
+    assert problem.status == "optimal" and problem.value > 1e-3, (j, problem.status, problem.value)
+    return np.asarray(w.value)
+
+
+@pytest.mark.parametrize("seed, key, r_max", INFEASIBLE)
+def test_a_certificate_of_infeasibility_is_taken_and_any_scale_of_it(lib, seed, key, r_max) -> None:
+    certified, _, h, _, z = _infeasible_instance(lib, seed, key, r_max)
+    assert certified(z)
+    y = _certificate(h, z)
+    for scale in (1e-6, 0.5, 1.0, 1e8):  # hᵀy = −scale: the test divides by −hᵀy, whatever it is
+        assert certified(scale * y), scale
+    overflowing = y.copy()  # finite entries, but hᵀy overflows to −∞: nothing can be verified
+    large = np.abs(h) > 0.1 * np.abs(h).max()
+    overflowing[large] = -np.sign(h[large]) * 1.7e308
+    with np.errstate(over="ignore"):
+        assert large.sum() >= 3 and np.all(np.isfinite(overflowing)) and h @ overflowing == -np.inf
+    for bad in (-y, np.zeros_like(y), np.where(np.arange(y.size) == 7, np.nan, y), overflowing):
+        assert not certified(bad)  # hᵀy ≥ 0, or not a number
+
+
+def test_a_feasible_instances_dual_optimum_is_no_certificate(lib) -> None:
+    """At an optimum the dual z has hᵀz = −cᵀx < 0 too, but Gᵀz = −c ≠ 0: not a certificate."""
+    cfg, robot = MHHinfConfig(), RobotParameters()
+    core, lmi = _core(lib, cfg, robot), _python_lmi(cfg, robot)
+    data = _instance(np.random.default_rng(5), (False, True), dense=False)
+    data = type(data)(data.A, 0.3 * data.x_e, data.u_max + 1.0, None, 40.0)
+    values, h, _ = core.conic_data(1, data.A, data.x_e, data.u_max, data.r_max, None)
+    code, _, _ = lmi._forms[(False, True)]._ipm.solve(values, h)
+    z = lmi._forms[(False, True)]._ipm._z.copy()
+    assert code == 0 and h @ z < 0
+    assert not core.certifies_infeasible(1, data.A, data.x_e, data.u_max, data.r_max, None, z)
+
+
+@pytest.mark.parametrize("seed, key, r_max", INFEASIBLE)
+def test_a_certificate_with_gt_y_beyond_its_tolerance_is_refused(lib, seed, key, r_max) -> None:
+    """y + t·w, w ∈ K moving column j of Gᵀy (the first, r's and the last): with ‖Gᵀy‖∞ at half
+    the tolerance, in column j, y is taken; at one and a half, refused."""
+    certified, G, h, sizes, z = _infeasible_instance(lib, seed, key, r_max)
+    y = _certificate(h, z)
+    tol = CERT_RESIDUAL * max(1.0, float(np.abs(G).max()))
+    assert np.abs(G.T @ y).max() < 0.2 * tol
+    for j in (0, 26, G.shape[1] - 1):
+        w = _cone_direction_moving_one_column(G, h, sizes, j)
+        for factor, taken in ((0.5, True), (1.5, False)):
+            lo, up = 0.0, 1.0
+            while np.abs(G.T @ (y + up * w)).max() < factor * tol:
+                up *= 2.0
+            for _ in range(100):  # ‖Gᵀ(y + t·w)‖∞ is convex in t and below the target at 0
+                mid = 0.5 * (lo + up)
+                lo, up = (mid, up) if np.abs(G.T @ (y + mid * w)).max() < factor * tol else (lo, mid)
+            spoiled = y + up * w
+            residual = np.abs(G.T @ spoiled)
+            assert np.isclose(residual.max(), factor * tol, rtol=1e-6) and int(np.argmax(residual)) == j
+            # in K to well within the cone's tolerance (w is in K to cvxpy's accuracy), hᵀy kept
+            assert _least_eig(spoiled, sizes) > -0.2 * CERT_CONE and abs(h @ spoiled + 1) < 1e-12
+            assert certified(spoiled) is taken, (j, factor)
+
+
+def _direction_out_of_one_block(
+    G: np.ndarray, h: np.ndarray, sizes: list[int], b: int, q: np.ndarray
+) -> np.ndarray | None:
+    """v with Gᵀv = 0, hᵀv = 0, qᵀV_b q = −1 and every other block of v ⪰ 0 (cvxpy with
+    Clarabel at 1e-12, so that round-off of V_k ⪰ 0 stays far below the cone's tolerance):
+    y + t·v keeps Gᵀy, hᵀy and the other blocks in K and leaves K through block b. None if
+    there is none."""
+    Ms = [cp.Variable((n, n), symmetric=True) for n in sizes]
+    v = cp.hstack([_svec_of(M, n) for M, n in zip(Ms, sizes, strict=True)])
+    constraints = [G.T @ v == 0, h @ v == 0, q @ Ms[b] @ q == -1, cp.norm(v, "inf") <= 1e3]
+    problem = cp.Problem(cp.Minimize(0), constraints + [M >> 0 for k, M in enumerate(Ms) if k != b])
+    problem.solve(solver=cp.CLARABEL, tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12)
+    return np.asarray(v.value) if problem.status == "optimal" else None
+
+
+@pytest.mark.parametrize("seed, key, r_max", INFEASIBLE)
+def test_a_certificate_outside_the_cone_beyond_its_tolerance_is_refused_in_every_block(
+    lib, seed, key, r_max
+) -> None:
+    """y moved along a direction that leaves K through block b alone (Gᵀy and hᵀy kept), until
+    that block's least eigenvalue is −0.5 and −1.5 times the tolerance: the first is taken, the
+    second refused. In the first instance r's row (block 0) is the certificate's main part and
+    cannot be lowered with the rest in K; the second instance covers it."""
+    certified, G, h, sizes, z = _infeasible_instance(lib, seed, key, r_max)
+    y = _certificate(h, z)
+    covered = []
+    for b in range(len(sizes)):
+        _, V = np.linalg.eigh(_blocks(y, sizes)[b])
+        v = _direction_out_of_one_block(G, h, sizes, b, V[:, 0])
+        if v is None:
+            continue
+
+        def margins(t: float, v=v) -> np.ndarray:  # each block's least eigenvalue over the tolerance
+            yt = y + t * v
+            scale = CERT_CONE * max(1.0, float(np.abs(yt).max()))
+            return np.array([np.linalg.eigvalsh(M)[0] for M in _blocks(yt, sizes)]) / scale
+
+        up = 1e-15
+        while margins(up)[b] > -2.0:
+            up *= 2.0
+            assert up < 1e3, f"block {b}: v does not leave the cone"
+        for target, taken in ((-0.5, True), (-1.5, False)):
+            lo, hi = 0.0, up
+            for _ in range(200):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if margins(mid)[b] > target else (lo, mid)
+            at = margins(lo)
+            assert np.isclose(at[b], target, rtol=1e-3), (b, at)
+            assert np.delete(at, b).min() > -0.2, (b, at)  # block b alone is beyond the tolerance
+            assert np.abs(G.T @ (y + lo * v)).max() < 0.2 * CERT_RESIDUAL * max(1.0, float(np.abs(G).max()))
+            assert certified(y + lo * v) is taken, (b, target, at)
+        covered.append(b)
+    assert len(covered) >= len(sizes) - 1 and (key == (False, True) or 0 in covered), covered
+
+
+def test_a_certificate_of_another_length_or_form_is_bad_input(lib) -> None:
+    core = _core(lib)
+    A, x_e, u_max = np.eye(5), np.full(5, 0.1), np.array([2.0, 2.0])
+    _, h, _ = core.conic_data(1, A, x_e, u_max, 1.0, None)
+    for form, y in ((1, np.zeros(h.size + 1)), (1, np.zeros(h.size - 1)), (4, np.zeros(h.size))):
+        with pytest.raises(binding.NativeError, match="bad form or length"):
+            core.certifies_infeasible(form, A, x_e, u_max, 1.0, None, y)
+
+
+# -- the choice among sdp_ipm's points when it gives no checked optimum --------------------------
+#: sdp_ipm's settings of the core's two runs (lmi_data.h's lmi_ipm_settings, mhhinf.c's
+#: mh_ipm_retry): gap and feasibility tolerances, iteration limit, step fraction, regularisation.
+FIRST = (1e-9, 1e-9, 1e-9, 50.0, 0.99, 1e-9)
+RETRY = (1e-9, 1e-9, 1e-9, 200.0, 0.99, 1e-7)
+
+
+def _ipm_run(form, values: np.ndarray, h: np.ndarray, settings) -> tuple[int, np.ndarray]:
+    """sdp_ipm on the instance with these settings: its code and point z (27,)."""
+    kept = form._ipm.settings.copy()
+    form._ipm.settings[:] = settings
+    try:
+        code, x, _ = form._ipm.solve(values, h)
+    finally:
+        form._ipm.settings[:] = kept
+    return code, x[:27].copy()
+
+
+def _expected_choice(
+    core, data: LMIData, bounded: bool, runs: list[tuple[int, np.ndarray]], cost: np.ndarray
+):
+    """The rule of mh_solve (mhhinf.c), stated again: (verdict, point) from the two runs.
+
+    An optimum of the first run is taken (for the bounded problem only if it passes the check);
+    else an optimum of the second run that passes it; else the checked last iterate of lower
+    cost; else none. (No run here ends in "likely infeasible": the instances are feasible.)"""
+
+    def passes(z: np.ndarray) -> bool:
+        return core.check_point(data.A, data.x_e, data.u_max, data.r_max, data.dissipation, z) == 0
+
+    (code1, z1), (code2, z2) = runs
+    assert 3 not in (code1, code2)
+    if code1 == 0 and (not bounded or passes(z1)):
+        return "optimal", z1
+    if code2 == 0 and passes(z2):
+        return "optimal", z2
+    checked = [z for code, z in ((code1, z1), (code2, z2)) if code != 0 and passes(z)]
+    if not checked:
+        return "none", None
+    return "checked_iterate", min(checked, key=lambda z: float(cost[:27] @ z))  # the first on a tie
+
+
+def test_the_point_taken_without_a_checked_optimum_is_the_rules(lib) -> None:
+    """Iteration limits of 8 to 15 for each run (the optimum takes about 17), and loose tolerances
+    that give an "optimal" point the check refuses, in the first run or the second: every branch
+    of the rule is reached, and the core takes the very point (bitwise) and verdict the rule
+    gives."""
+    cfg, robot = MHHinfConfig(), RobotParameters()
+    core, lmi = _core(lib, cfg, robot), _python_lmi(cfg, robot)
+    rng = np.random.default_rng(7)
+    reached: set[str] = set()
+    loose = (3.0, 3.0, 3.0, 50.0, 0.99, 1e-9)  # "optimal" after an iteration or so, not feasible
+    for trial in range(3):
+        for key in ((True, True), (False, False)):  # (31) with (12e), and the least-r problem
+            data = _instance(rng, (True, True), dense=False)
+            data = LMIData(data.A, 0.3 * data.x_e, data.u_max + 1.0, 50.0, 40.0 if key[1] else None)
+            number, form = 2 * key[0] + key[1], lmi._forms[key]
+            values, h, cost = core.conic_data(
+                number, data.A, data.x_e, data.u_max, data.r_max, data.dissipation
+            )
+            limits = [(k1, k2) for k1 in (8, 9, 10, 14) for k2 in (8, 9, 12, 15)]
+            first_at = [(*FIRST[:3], float(k1), *FIRST[4:]) for k1 in (8, 10)]
+            for first, retry in (
+                [(loose, RETRY)]
+                + [(f, loose) for f in first_at]
+                + [
+                    ((*FIRST[:3], float(k1), *FIRST[4:]), (*RETRY[:3], float(k2), *RETRY[4:]))
+                    for k1, k2 in limits
+                ]
+            ):
+                runs = [_ipm_run(form, values, h, s) for s in (first, retry)]
+                verdict, want = _expected_choice(core, data, key[1], runs, cost)
+                before = core.verdicts()
+                got = core.solve_instance(
+                    number, data.A, data.x_e, data.u_max, data.r_max, data.dissipation, first, retry
+                )
+                after = core.verdicts()
+                assert {k: after[k] - before[k] for k in after} == {k: int(k == verdict) for k in after}
+                if want is None:
+                    assert got is None
+                else:
+                    assert got is not None and np.array_equal(got, want), (trial, key, first, retry)
+                which = "first" if want is not None and np.array_equal(want, runs[0][1]) else "second"
+                reached.add(
+                    f"{verdict}:{which if want is not None else '-'}:{'bounded' if key[1] else 'least r'}"
+                )
+                if first is loose and key[1]:
+                    assert runs[0][0] == 0 and not np.array_equal(got, runs[0][1])  # "optimal", refused
+                if first is loose and not key[1]:
+                    assert np.array_equal(got, runs[0][1])  # the least-r optimum is taken unchecked
+                if retry is loose and key[1] and runs[0][0] != 0:
+                    assert runs[1][0] == 0 and not np.array_equal(got, runs[1][1])  # refused as well
+    assert {
+        "optimal:first:least r",
+        "optimal:second:bounded",
+        "checked_iterate:first:bounded",
+        "checked_iterate:second:bounded",
+        "none:-:bounded",
+    } <= reached, reached
+
+
+@pytest.mark.slow
+def test_the_new_entry_points_run_clean_under_the_sanitisers() -> None:
+    """The certificate's check and the choice among points (which the paper's run in the
+    sanitiser build of test_native_core.py seldom reaches) with the core built under ASan and
+    UBSan: this module's tests of them again, in a process that preloads the runtimes."""
+    cc = shutil.which("cc")
+    if cc is None:
+        pytest.skip("no C compiler")
+    runtimes = [
+        subprocess.run([cc, f"-print-file-name={name}"], capture_output=True, text=True, check=False)
+        .stdout.strip()
+        for name in ("libasan.so", "libubsan.so")
+    ]
+    if not all(Path(r).is_absolute() and Path(r).exists() for r in runtimes):
+        pytest.skip("the compiler has no AddressSanitizer/UBSan runtime")
+    env = dict(os.environ, MHHINF_SANITIZE="1", LD_PRELOAD=" ".join(runtimes), ASAN_OPTIONS="detect_leaks=0")
+    selection = ["-k", "certificate or rules"]  # not this test
+    proc = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", __file__, *selection],
+        capture_output=True,
+        text=True,
+        check=False,
+        env=env,
+        cwd=Path(__file__).resolve().parents[1],
+    )
+    assert proc.returncode == 0 and " passed" in proc.stdout, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert "ERROR: AddressSanitizer" not in proc.stderr and "runtime error" not in proc.stderr

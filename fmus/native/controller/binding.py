@@ -106,6 +106,9 @@ class Output(ctypes.Structure):
 
 _D = ctypes.POINTER(ctypes.c_double)
 _I = ctypes.POINTER(ctypes.c_int)
+#: The leading arguments of the tools entry points of mhhinf.h: the core, the problem's form and
+#: one instance (A, x_e, u_max, r_max, dissipation).
+_INSTANCE = [ctypes.c_void_p, ctypes.c_int, _D, _D, _D, ctypes.c_double, ctypes.c_double]
 
 
 def load(path: Path) -> ctypes.CDLL:
@@ -140,21 +143,9 @@ def load(path: Path) -> ctypes.CDLL:
     lib.mh_get_state.argtypes = [ctypes.c_void_p, _D]
     lib.mh_get_state.restype = None
     lib.mh_set_state.argtypes = [ctypes.c_void_p, _D, ctypes.c_char_p, ctypes.c_size_t]
-    lib.mh_conic_data_of.argtypes = [
-        ctypes.c_void_p,
-        ctypes.c_int,
-        _D,
-        _D,
-        _D,
-        ctypes.c_double,
-        ctypes.c_double,
-        _D,
-        _D,
-        _D,
-        _I,
-        _I,
-        _I,
-    ]
+    lib.mh_conic_data_of.argtypes = [*_INSTANCE, _D, _D, _D, _I, _I, _I]
+    lib.mh_solve_instance.argtypes = [*_INSTANCE, _D, _D, _D, _I]
+    lib.mh_certifies_infeasible.argtypes = [*_INSTANCE, _D, ctypes.c_int, _I]
     lib.mh_solver_verdicts.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_long)]
     lib.mh_solver_verdicts.restype = None
     lib.mh_check_point.argtypes = [
@@ -287,6 +278,28 @@ class NativeCore:
         if code != MH_OK:
             raise NativeError(code, self._msg.value.decode())
 
+    def _instance(
+        self,
+        form: int,
+        A: np.ndarray,
+        x_e: np.ndarray,
+        u_max: np.ndarray,
+        r_max: float | None,
+        dissipation: float | None,
+    ) -> tuple:
+        """The leading arguments of the tools entry points (_INSTANCE): None is NaN, as the core
+        reads a missing r_max or dissipation."""
+        A, x_e, u_max = (np.ascontiguousarray(a, dtype=float) for a in (A, x_e, u_max))
+        return (
+            self.handle,
+            form,
+            _p(A),  # data_as keeps a reference to its array
+            _p(x_e),
+            _p(u_max),
+            math.nan if r_max is None else r_max,
+            math.nan if dissipation is None else dissipation,
+        )
+
     def conic_data(
         self,
         form: int,
@@ -299,15 +312,8 @@ class NativeCore:
         """(G's values, h, c) of problem ``form`` as the C core builds them."""
         values, h, c = np.zeros(1024), np.zeros(1024), np.zeros(64)
         nnz, m, n = ctypes.c_int(), ctypes.c_int(), ctypes.c_int()
-        A, x_e, u_max = (np.ascontiguousarray(a, dtype=float) for a in (A, x_e, u_max))
         code = self.lib.mh_conic_data_of(
-            self.handle,
-            form,
-            _p(A),
-            _p(x_e),
-            _p(u_max),
-            math.nan if r_max is None else r_max,
-            math.nan if dissipation is None else dissipation,
+            *self._instance(form, A, x_e, u_max, r_max, dissipation),
             _p(values),
             _p(h),
             _p(c),
@@ -318,6 +324,58 @@ class NativeCore:
         if code != MH_OK:
             raise NativeError(code, "bad form")
         return values[: nnz.value].copy(), h[: m.value].copy(), c[: n.value].copy()
+
+    def solve_instance(
+        self,
+        form: int,
+        A: np.ndarray,
+        x_e: np.ndarray,
+        u_max: np.ndarray,
+        r_max: float | None,
+        dissipation: float | None,
+        first: Sequence[float] | None = None,
+        retry: Sequence[float] | None = None,
+    ) -> np.ndarray | None:
+        """One solve of problem ``form`` as the core's evaluate makes it, with sdp_ipm's settings
+        for its two runs (6 each, as fmu_controller.ipm's; None: the core's own): the point taken,
+        z (27,) of fmu_controller.lmi.unpack, or None (mh_solve_instance)."""
+        runs = [None if r is None else np.ascontiguousarray(r, dtype=float) for r in (first, retry)]
+        if any(r is not None and r.shape != (6,) for r in runs):
+            raise ValueError("first and retry take the 6 settings of sdp_ipm")
+        z, taken = np.zeros(27), ctypes.c_int(-1)
+        code = self.lib.mh_solve_instance(
+            *self._instance(form, A, x_e, u_max, r_max, dissipation),
+            *(None if r is None else _p(r) for r in runs),
+            _p(z),
+            ctypes.byref(taken),
+        )
+        if code != MH_OK:
+            raise NativeError(code, "bad form")
+        return z if taken.value == 1 else None
+
+    def certifies_infeasible(
+        self,
+        form: int,
+        A: np.ndarray,
+        x_e: np.ndarray,
+        u_max: np.ndarray,
+        r_max: float | None,
+        dissipation: float | None,
+        y: np.ndarray,
+    ) -> bool:
+        """Whether the core takes y (m,) as a certificate that problem ``form`` is infeasible
+        (mh_certifies_infeasible)."""
+        y = np.ascontiguousarray(y, dtype=float)
+        certified = ctypes.c_int(-1)
+        code = self.lib.mh_certifies_infeasible(
+            *self._instance(form, A, x_e, u_max, r_max, dissipation),
+            _p(y),
+            y.size,
+            ctypes.byref(certified),
+        )
+        if code != MH_OK:
+            raise NativeError(code, "bad form or length of y")
+        return certified.value == 1
 
     def verdicts(self) -> dict[str, int]:
         """How the core's solves ended since it was made: optimum, checked last iterate, certified

@@ -292,22 +292,20 @@ static void mh_ipm(mh_controller *c, const mh_data *d, const double *settings, m
 static const double mh_ipm_retry[6] = {1e-9, 1e-9, 1e-9, 200.0, 0.99, 1e-7};
 
 /* A certificate of primal infeasibility from sdp_ipm's last dual iterate z (in c->zd): with
- * y = z / (−hᵀz), y ∈ K (every block's least eigenvalue ≥ −1e-9·max(1, ‖y‖)) and
- * ‖Gᵀy + 0‖∞ ≤ 1e-7·max(1, ‖G‖∞): then no z with G z + s = h, s ∈ K exists up to these
- * tolerances (Farkas: yᵀ(h − G z) = −1 − (Gᵀy)ᵀz < 0 for s = h − G z ∈ K is impossible,
- * since yᵀs ≥ 0). 1 if verified. */
+ * y = z / (−hᵀz), y ∈ K (every block's least eigenvalue ≥ −1e-9·max(1, ‖y‖∞)) and
+ * ‖Gᵀy‖∞ ≤ 1e-7·max(1, |G|max), |G|max the largest magnitude of G's entries: then no z with
+ * G z + s = h, s ∈ K exists up to these tolerances (Farkas: yᵀ(h − G z) = −1 − (Gᵀy)ᵀz < 0
+ * for s = h − G z ∈ K is impossible, since yᵀs ≥ 0). 1 if verified. */
 static int mh_infeasible(const mh_controller *c, const mh_form *f) {
     const lmi_form_def *def = f->def;
     double hz = 0.0, ynorm = 0.0, gnorm = 0.0;
     for (int i = 0; i < def->m; i++) hz += c->h[i] * c->zd[i];
     if (!(hz < 0.0) || !isfinite(hz)) return 0;
     for (int i = 0; i < def->m; i++) ynorm = fmax(ynorm, fabs(c->zd[i] / -hz));
+    for (int e = 0; e < def->nnz; e++) gnorm = fmax(gnorm, fabs(c->values[e]));
     for (int j = 0; j < def->n; j++) {
         double acc = 0.0;
-        for (int e = def->colptr[j]; e < def->colptr[j + 1]; e++) {
-            acc += c->values[e] * (c->zd[def->rowidx[e]] / -hz);
-            gnorm = fmax(gnorm, fabs(c->values[e]));
-        }
+        for (int e = def->colptr[j]; e < def->colptr[j + 1]; e++) acc += c->values[e] * (c->zd[def->rowidx[e]] / -hz);
         if (!(fabs(acc) <= 1e-7 * fmax(1.0, gnorm))) return 0;
     }
     for (int b = 0, off = 0; b < def->nblocks; b++) {
@@ -335,11 +333,12 @@ static double mh_objective(const mh_controller *c, const mh_data *d, const doubl
 
 /* HinfLMI.solve (and solve_valid's second solve) without Clarabel: one solve of (31)
  * (d->has_rmax) or of the least-r problem, deciding by itself:
- *   1. sdp_ipm with fmu_controller.ipm.IPMSettings: an optimum is taken (for (31) only if it
- *      passes the check, as solve_valid requires);
+ *   1. sdp_ipm with fmu_controller.ipm.IPMSettings (`first`): an optimum is taken (for (31)
+ *      only if it passes the check, as solve_valid requires);
  *   2. sdp_ipm's verdict "likely infeasible" stands if its dual iterate is a verified
  *      certificate (mh_infeasible): no point;
- *   3. otherwise sdp_ipm again with mh_ipm_retry: an optimum that passes the check is taken;
+ *   3. otherwise sdp_ipm again with mh_ipm_retry (`retry`): an optimum that passes the check
+ *      is taken;
  *   4. otherwise the last iterate of 1 or 3 that passes the check of every inequality of the
  *      problem (the lower cost of the two), as Python uses a point Clarabel calls inaccurate
  *      if it passes the check; none: no point (infeasible and failed alike, as in _solve).
@@ -347,12 +346,13 @@ static double mh_objective(const mh_controller *c, const mh_data *d, const doubl
  * whose r only sets ε (Python does not check it either). Counts one solve, or two where 1
  * gave an optimum that failed the check (Python then solves again with Clarabel). Returns 1 if
  * sol holds the point to use, 0 if none. */
-static int mh_solve(mh_controller *c, const mh_data *d, mh_solution *sol) {
+static int mh_solve_with(mh_controller *c, const mh_data *d, const double first[6], const double retry[6],
+                         mh_solution *sol) {
     const mh_form *f = &c->forms[2 * d->has_diss + d->has_rmax];
     mh_solution last;
     int have_last = 0;
     c->solves++;
-    mh_ipm(c, d, lmi_ipm_settings, sol);
+    mh_ipm(c, d, first, sol);
     c->iterations += sol->iterations;
     if (sol->ok) {
         if (!d->has_rmax || mh_check(c, d, sol) == 0) {
@@ -371,7 +371,7 @@ static int mh_solve(mh_controller *c, const mh_data *d, mh_solution *sol) {
             have_last = 1;
         }
     }
-    mh_ipm(c, d, mh_ipm_retry, sol);
+    mh_ipm(c, d, retry, sol);
     c->iterations += sol->iterations;
     if (sol->ok && mh_check(c, d, sol) == 0) {
         c->verdicts[0]++;
@@ -393,6 +393,10 @@ static int mh_solve(mh_controller *c, const mh_data *d, mh_solution *sol) {
     sol->ok = 0;
     c->verdicts[3]++;
     return 0;
+}
+
+static int mh_solve(mh_controller *c, const mh_data *d, mh_solution *sol) {
+    return mh_solve_with(c, d, lmi_ipm_settings, mh_ipm_retry, sol);
 }
 
 /* HinfLMI.solve_valid: 1 with the point that passes the check in sol, 0 if none. */
@@ -853,10 +857,9 @@ int mh_set_state(mh_controller *c, const double *s, char *msg, size_t len) {
     return MH_OK;
 }
 
-int mh_conic_data_of(mh_controller *c, int form, const double A[25], const double x_e[5], const double u_max[2],
-                     double r_max, double dissipation, double *values, double *h, double *cost, int *nnz, int *m,
-                     int *n) {
-    if (form < 0 || form > 3) return MH_BAD_INPUT;
+/* One instance of problem `form` (2·with_12e + bounded) from a caller's data. */
+static mh_data mh_data_of(int form, const double A[25], const double x_e[5], const double u_max[2], double r_max,
+                          double dissipation) {
     mh_data d;
     memcpy(d.A, A, sizeof d.A);
     memcpy(d.x_e, x_e, sizeof d.x_e);
@@ -865,6 +868,14 @@ int mh_conic_data_of(mh_controller *c, int form, const double A[25], const doubl
     d.has_rmax = form % 2;
     d.diss = dissipation;
     d.r_max = r_max;
+    return d;
+}
+
+int mh_conic_data_of(mh_controller *c, int form, const double A[25], const double x_e[5], const double u_max[2],
+                     double r_max, double dissipation, double *values, double *h, double *cost, int *nnz, int *m,
+                     int *n) {
+    if (form < 0 || form > 3) return MH_BAD_INPUT;
+    mh_data d = mh_data_of(form, A, x_e, u_max, r_max, dissipation);
     const mh_form *f = &c->forms[form];
     mh_conic_data(c, f, &d);
     *nnz = f->def->nnz;
@@ -878,20 +889,36 @@ int mh_conic_data_of(mh_controller *c, int form, const double A[25], const doubl
 
 int mh_check_point(const mh_controller *c, const double A[25], const double x_e[5], const double u_max[2],
                    int has_rmax, double r_max, int has_diss, double dissipation, const double z[27]) {
-    mh_data d;
+    mh_data d = mh_data_of(2 * (has_diss != 0) + (has_rmax != 0), A, x_e, u_max, r_max, dissipation);
     mh_solution sol;
-    memcpy(d.A, A, sizeof d.A);
-    memcpy(d.x_e, x_e, sizeof d.x_e);
-    memcpy(d.u_max, u_max, sizeof d.u_max);
-    d.has_diss = has_diss;
-    d.has_rmax = has_rmax;
-    d.diss = dissipation;
-    d.r_max = r_max;
     memset(&sol, 0, sizeof sol);
     memcpy(sol.z, z, sizeof(double) * LMI_N_Z);
     sol.ok = 1;
     mh_unpack(&sol);
     return mh_check(c, &d, &sol);
+}
+
+int mh_solve_instance(mh_controller *c, int form, const double A[25], const double x_e[5], const double u_max[2],
+                      double r_max, double dissipation, const double first[6], const double retry[6], double z[27],
+                      int *taken) {
+    if (form < 0 || form > 3) return MH_BAD_INPUT;
+    mh_data d = mh_data_of(form, A, x_e, u_max, r_max, dissipation);
+    mh_solution sol;
+    *taken = mh_solve_with(c, &d, first ? first : lmi_ipm_settings, retry ? retry : mh_ipm_retry, &sol);
+    memcpy(z, sol.z, sizeof(double) * LMI_N_Z);
+    return MH_OK;
+}
+
+int mh_certifies_infeasible(mh_controller *c, int form, const double A[25], const double x_e[5],
+                            const double u_max[2], double r_max, double dissipation, const double *y, int m,
+                            int *certified) {
+    if (form < 0 || form > 3 || m != c->forms[form].def->m) return MH_BAD_INPUT;
+    mh_data d = mh_data_of(form, A, x_e, u_max, r_max, dissipation);
+    const mh_form *f = &c->forms[form];
+    mh_conic_data(c, f, &d);
+    memcpy(c->zd, y, sizeof(double) * (size_t)m);
+    *certified = mh_infeasible(c, f);
+    return MH_OK;
 }
 
 void mh_solver_verdicts(const mh_controller *c, long counts[4]) { memcpy(counts, c->verdicts, sizeof c->verdicts); }

@@ -101,6 +101,23 @@ int mh_conic_data_of(mh_controller *c, int form, const double A[25], const doubl
 int mh_check_point(const mh_controller *c, const double A[25], const double x_e[5], const double u_max[2],
                    int has_rmax, double r_max, int has_diss, double dissipation, const double z[27]);
 
+/* One solve of problem `form` for one instance as mh_evaluate makes it (sdp_ipm with `first`,
+ * the check, the certificate, sdp_ipm again with `retry`, the fallback to a checked last
+ * iterate), with sdp_ipm's settings given (6 each, as sdp_ipm_solve takes them; NULL: the
+ * controller's own). *taken is 1 with the point taken in z (Q, Y, g, r as fmu_controller.lmi.unpack), 0 if none;
+ * the solve counts in mh_solver_verdicts. MH_BAD_INPUT for a form outside 0..3. */
+int mh_solve_instance(mh_controller *c, int form, const double A[25], const double x_e[5], const double u_max[2],
+                      double r_max, double dissipation, const double first[6], const double retry[6], double z[27],
+                      int *taken);
+
+/* Whether y (m,), a dual point of problem `form` for one instance, is taken as a certificate
+ * that the problem is infeasible: the test mh_evaluate applies to sdp_ipm's dual iterate when
+ * sdp_ipm calls a problem likely infeasible (y/(−hᵀy) in K and Gᵀy/(−hᵀy) ≈ 0). *certified is
+ * 1 or 0; MH_BAD_INPUT for a form outside 0..3 or m other than the form's rows. */
+int mh_certifies_infeasible(mh_controller *c, int form, const double A[25], const double x_e[5],
+                            const double u_max[2], double r_max, double dissipation, const double *y, int m,
+                            int *certified);
+
 /* How the solves of this controller since mh_create ended: [0] an optimum of sdp_ipm,
  * [1] a last iterate that passed the check (no certified optimum), [2] a verified certificate
  * of infeasibility, [3] no point. */
