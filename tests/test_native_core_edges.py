@@ -158,6 +158,9 @@ def _infeasible_instance(lib, seed: int, key: tuple[bool, bool], r_max: float | 
     cfg, robot = MHHinfConfig(), RobotParameters()
     core, lmi = _core(lib, cfg, robot), _python_lmi(cfg, robot)
     data = _instance(np.random.default_rng(seed), key, dense=False)
+    # the core has just solved the largest form ((12e), bounded): its buffers hold that form's
+    # rows beyond this one's, which the check must not read
+    assert core.solve_instance(3, data.A, 0.3 * data.x_e, data.u_max + 1.0, 40.0, 50.0) is not None
     if r_max is None:
         least = lmi.solve(LMIData(data.A, data.x_e, data.u_max, data.dissipation, None))
         assert least.ok
@@ -281,7 +284,8 @@ def test_a_certificate_with_gt_y_beyond_its_tolerance_is_refused(lib, seed, key,
             assert np.isclose(residual.max(), factor * tol, rtol=1e-6) and int(np.argmax(residual)) == j
             # in K to well within the cone's tolerance (w is in K to cvxpy's accuracy), hᵀy kept
             assert _least_eig(spoiled, sizes) > -0.2 * CERT_CONE and abs(h @ spoiled + 1) < 1e-12
-            assert certified(spoiled) is taken, (j, factor)
+            for scale in (1.0, 1e-3, 1e3):  # the tolerance is on y/(−hᵀy): the same at any scale
+                assert certified(scale * spoiled) is taken, (j, factor, scale)
 
 
 def _direction_out_of_one_block(
@@ -334,7 +338,8 @@ def test_a_certificate_outside_the_cone_beyond_its_tolerance_is_refused_in_every
             assert np.isclose(at[b], target, rtol=1e-3), (b, at)
             assert np.delete(at, b).min() > -0.2, (b, at)  # block b alone is beyond the tolerance
             assert np.abs(G.T @ (y + lo * v)).max() < 0.2 * CERT_RESIDUAL * max(1.0, float(np.abs(G).max()))
-            assert certified(y + lo * v) is taken, (b, target, at)
+            for scale in (1.0, 1e-3, 1e3):  # the tolerance is on y/(−hᵀy): the same at any scale
+                assert certified(scale * (y + lo * v)) is taken, (b, target, scale)
         covered.append(b)
     assert len(covered) >= len(sizes) - 1 and (key == (False, True) or 0 in covered), covered
 
