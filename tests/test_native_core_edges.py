@@ -406,9 +406,10 @@ def test_the_point_taken_without_a_checked_optimum_is_the_rules(lib) -> None:
     reached: set[str] = set()
     loose = (3.0, 3.0, 3.0, 50.0, 0.99, 1e-9)  # "optimal" after an iteration or so, not feasible
     for trial in range(3):
-        for key in ((True, True), (False, False)):  # (31) with (12e), and the least-r problem
+        for key in ((True, True), (False, True), (False, False)):  # (31) with and without (12e), least r
             data = _instance(rng, (True, True), dense=False)
-            data = LMIData(data.A, 0.3 * data.x_e, data.u_max + 1.0, 50.0, 40.0 if key[1] else None)
+            dissipation, r_max = 50.0 if key[0] else None, 40.0 if key[1] else None
+            data = LMIData(data.A, 0.3 * data.x_e, data.u_max + 1.0, dissipation, r_max)
             number, form = 2 * key[0] + key[1], lmi._forms[key]
             values, h, cost = core.conic_data(
                 number, data.A, data.x_e, data.u_max, data.r_max, data.dissipation
