@@ -180,6 +180,11 @@ def _infeasible_instance(lib, seed: int, key: tuple[bool, bool], r_max: float | 
             number, data.A, data.x_e, data.u_max, data.r_max, data.dissipation, y
         )
 
+    before = core.verdicts()  # the core's own solve of the instance: certified infeasible, no point
+    assert core.solve_instance(number, data.A, data.x_e, data.u_max, data.r_max, data.dissipation) is None
+    assert {k: v - before[k] for k, v in core.verdicts().items()} == {
+        "optimal": 0, "checked_iterate": 0, "infeasible": 1, "none": 0
+    }
     return certified, G, h, sizes, form._ipm._z.copy()
 
 
