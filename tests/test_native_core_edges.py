@@ -15,7 +15,8 @@ tests (benchmarks/mutation_c.py; docs/control_quality.md):
 - the point taken when sdp_ipm gives no checked optimum: every branch of mh_solve's rule
   (an "optimal" point the check refuses, in either run; the checked last iterate of lower
   cost; none), the very point and verdict;
-- the last two under AddressSanitizer and UBSan (slow).
+- the last two under AddressSanitizer and UBSan (slow);
+- the check agrees with Python's on either side of each threshold it meets (its eigenvalues).
 """
 
 from __future__ import annotations
@@ -487,3 +488,47 @@ def test_the_new_entry_points_run_clean_under_the_sanitisers() -> None:
     )
     assert proc.returncode == 0 and " passed" in proc.stdout, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert "ERROR: AddressSanitizer" not in proc.stderr and "runtime error" not in proc.stderr
+
+
+def test_the_check_agrees_with_python_on_either_side_of_every_boundary_it_meets(lib) -> None:
+    """From a valid point along random directions of z (Q, Y, g, r), to where Python's check
+    first refuses a point (bisection to a relative 1e-13 in the step), then a relative 1e-7 before and
+    after it: the C check counts the same violations as HinfLMI.check_solution on both sides, so its
+    eigenvalues are as good as LAPACK's where it matters, at a threshold."""
+    cfg, robot = MHHinfConfig(), RobotParameters()
+    core, lmi = _core(lib, cfg, robot), _python_lmi(cfg, robot)
+    rng = np.random.default_rng(23)
+    crossings: set[str] = set()
+    for _ in range(2):
+        data = _instance(rng, (True, True), dense=False)
+        data = LMIData(data.A, 0.3 * data.x_e, data.u_max + 1.0, 50.0, 40.0)
+        sol = lmi.solve(data)
+        z0 = np.concatenate([sol.Q[np.triu_indices(5)], sol.Y.ravel(), [sol.g, sol.r]])
+
+        def python_bad(z: np.ndarray, data=data) -> list[str]:
+            Q, Y, g, r = unpack(z)
+            return lmi.check_solution(data, LMISolution("optimal", Q, Y, g, r, 0, 0.0, ""))
+
+        def c_count(z: np.ndarray, data=data) -> int:
+            return core.check_point(data.A, data.x_e, data.u_max, data.r_max, data.dissipation, z)
+
+        assert python_bad(z0) == [] and c_count(z0) == 0
+        unit = np.eye(27)
+        index = np.arange(27)
+        toward = [unit[26], -unit[26], -z0 * (index < 15), -unit[25]]  # r up, r down, Q to 0, γ² down
+        toward += [z0 * ((index >= 15 + 5 * j) & (index < 20 + 5 * j)) for j in range(2)]  # Y's rows grow
+        for d in toward + [rng.normal(size=27) * np.maximum(np.abs(z0), 1e-3) for _ in range(8)]:
+            hi = 1.0
+            while not python_bad(z0 + hi * d):
+                hi *= 2.0
+                assert hi < 1e9
+            lo = 0.0
+            while hi - lo > 1e-13 * hi:
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if not python_bad(z0 + mid * d) else (lo, mid)
+            before, after = z0 + hi * (1 - 1e-7) * d, z0 + hi * (1 + 1e-7) * d
+            assert python_bad(before) == [] and python_bad(after) != []
+            assert c_count(before) == 0, python_bad(after)
+            assert c_count(after) == len(python_bad(after)), python_bad(after)
+            crossings.update(b.split(" ")[0] for b in python_bad(after))
+    assert {"(12b)", "(31a)", "(12d_1)", "(12d_2)", "r"} <= crossings, crossings
