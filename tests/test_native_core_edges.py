@@ -51,7 +51,8 @@ SANITIZE = ("-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g")
 def lib(tmp_path_factory: pytest.TempPathFactory):
     if shutil.which("cc") is None:
         pytest.skip("no C compiler")
-    extra = SANITIZE if os.environ.get("MHHINF_SANITIZE") == "1" else ()
+    sanitised = os.environ.get("MHHINF_SANITIZE") == "1" and "asan" in os.environ.get("LD_PRELOAD", "")
+    extra = SANITIZE if sanitised else ()  # a sanitised core loads only with the runtimes preloaded
     return binding.load(binding.build(tmp_path_factory.mktemp("native_core_edges"), extra))
 
 
@@ -234,9 +235,23 @@ def _cone_direction_moving_one_column(G: np.ndarray, h: np.ndarray, sizes: list[
         cp.Maximize(g[j]),
         [h @ w == 0, cp.abs(g[others]) <= 0.2 * g[j], cp.norm(w, "inf") <= 1] + [M >> 0 for M in Ms],
     )
-    problem.solve()
+    problem.solve(solver=cp.CLARABEL)
     assert problem.status == "optimal" and problem.value > 1e-3, (j, problem.status, problem.value)
-    return np.asarray(w.value)
+    return _into_cone(np.asarray(w.value), sizes)  # cvxpy's w is in K to about 1e-5 only
+
+
+def _into_cone(w: np.ndarray, sizes: list[int]) -> np.ndarray:
+    """w with each block's negative eigenvalues set to 0 (the nearest point of K)."""
+    out, off = w.copy(), 0
+    for n, M in zip(sizes, _blocks(w, sizes), strict=True):
+        lam, V = np.linalg.eigh(M)
+        P = (V * np.maximum(lam, 0.0)) @ V.T
+        rows, cols = np.triu_indices(n)
+        order = np.lexsort((rows, cols))
+        r, c = rows[order], cols[order]
+        out[off : off + n * (n + 1) // 2] = np.where(r == c, 1.0, np.sqrt(2.0)) * P[r, c]
+        off += n * (n + 1) // 2
+    return out
 
 
 @pytest.mark.parametrize("seed, key, r_max", INFEASIBLE)
@@ -270,27 +285,33 @@ def test_a_feasible_instances_dual_optimum_is_no_certificate(lib) -> None:
 
 @pytest.mark.parametrize("seed, key, r_max", INFEASIBLE)
 def test_a_certificate_with_gt_y_beyond_its_tolerance_is_refused(lib, seed, key, r_max) -> None:
-    """y + t·w, w ∈ K moving column j of Gᵀy (the first, r's and the last): with ‖Gᵀy‖∞ at half
-    the tolerance, in column j, y is taken; at one and a half, refused."""
+    """y + t·w, w ∈ K moving column j of Gᵀy (the first, r's and the last): with ‖Gᵀŷ‖∞ (ŷ =
+    y/(−hᵀy)) at 0.9 times the tolerance, in column j, y is taken; at 1.1 times, refused. The
+    tolerance's |G|max is G's largest entry, not that of the columns before j (0.65 of it at
+    column 0 here: a check that took the running maximum refuses 0.9)."""
     certified, G, h, sizes, z = _infeasible_instance(lib, seed, key, r_max)
     y = _certificate(h, z)
     tol = CERT_RESIDUAL * max(1.0, float(np.abs(G).max()))
     assert np.abs(G.T @ y).max() < 0.2 * tol
+
+    def residual(t: float, w: np.ndarray) -> np.ndarray:  # |Gᵀŷ| at y + t·w
+        yt = y + t * w
+        return np.abs(G.T @ yt) / -(h @ yt)
+
     for j in (0, 26, G.shape[1] - 1):
         w = _cone_direction_moving_one_column(G, h, sizes, j)
-        for factor, taken in ((0.5, True), (1.5, False)):
+        for factor, taken in ((0.9, True), (1.1, False)):
             lo, up = 0.0, 1.0
-            while np.abs(G.T @ (y + up * w)).max() < factor * tol:
+            while residual(up, w).max() < factor * tol:
                 up *= 2.0
-            for _ in range(100):  # ‖Gᵀ(y + t·w)‖∞ is convex in t and below the target at 0
+            for _ in range(100):  # the residual grows with t and is below the target at 0
                 mid = 0.5 * (lo + up)
-                lo, up = (mid, up) if np.abs(G.T @ (y + mid * w)).max() < factor * tol else (lo, mid)
+                lo, up = (mid, up) if residual(mid, w).max() < factor * tol else (lo, mid)
             spoiled = y + up * w
-            residual = np.abs(G.T @ spoiled)
-            assert np.isclose(residual.max(), factor * tol, rtol=1e-6) and int(np.argmax(residual)) == j
-            # in K to well within the cone's tolerance (w is in K to cvxpy's accuracy), hᵀy kept
-            assert _least_eig(spoiled, sizes) > -0.2 * CERT_CONE and abs(h @ spoiled + 1) < 1e-12
-            for scale in (1.0, 1e-3, 1e3):  # the tolerance is on y/(−hᵀy): the same at any scale
+            at = residual(up, w)
+            assert np.isclose(at.max(), factor * tol, rtol=1e-6) and int(np.argmax(at)) == j
+            assert _least_eig(spoiled, sizes) >= _least_eig(y, sizes) - 1e-15  # still in K: w ∈ K
+            for scale in (1.0, 1e-3, 1e3):  # the tolerance is on ŷ: the same at any scale
                 assert certified(scale * spoiled) is taken, (j, factor, scale)
 
 
@@ -347,7 +368,7 @@ def test_a_certificate_outside_the_cone_beyond_its_tolerance_is_refused_in_every
             for scale in (1.0, 1e-3, 1e3):  # the tolerance is on y/(−hᵀy): the same at any scale
                 assert certified(scale * (y + lo * v)) is taken, (b, target, scale)
         covered.append(b)
-    assert len(covered) >= len(sizes) - 1 and (key == (False, True) or 0 in covered), covered
+    assert covered == list(range(1 if key == (False, True) else 0, len(sizes))), covered
 
 
 def test_a_certificate_of_another_length_or_form_is_bad_input(lib) -> None:

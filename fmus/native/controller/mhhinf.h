@@ -104,8 +104,10 @@ int mh_check_point(const mh_controller *c, const double A[25], const double x_e[
 /* One solve of problem `form` for one instance as mh_evaluate makes it (sdp_ipm with `first`,
  * the check, the certificate, sdp_ipm again with `retry`, the fallback to a checked last
  * iterate), with sdp_ipm's settings given (6 each, as sdp_ipm_solve takes them; NULL: the
- * controller's own). *taken is 1 with the point taken in z (Q, Y, g, r as fmu_controller.lmi.unpack), 0 if none;
- * the solve counts in mh_solver_verdicts. MH_BAD_INPUT for a form outside 0..3. */
+ * controller's own). *taken is 1 with the point taken in z (Q, Y, g, r as fmu_controller.lmi.unpack), 0 if none
+ * (z then holds the last, unchecked, iterate); the solve counts in mh_solver_verdicts. Settings
+ * that sdp_ipm_solve refuses end that run as IPM_BAD_INPUT, with no point, as a failed run.
+ * MH_BAD_INPUT for a form outside 0..3. Every pointer but first and retry must be valid. */
 int mh_solve_instance(mh_controller *c, int form, const double A[25], const double x_e[5], const double u_max[2],
                       double r_max, double dissipation, const double first[6], const double retry[6], double z[27],
                       int *taken);
