@@ -36,7 +36,7 @@ from fmu_controller.lmi import LMIData, LMISolution, unpack
 from fmus.native.controller import binding
 from plant_models import RobotParameters
 from plant_models.timing import same_instant
-from tests.test_native_core import _core, _instance, _python_lmi
+from tests.test_native_core import _core, _instance, _python_lmi, _random_setup
 
 #: The paper's first measurement (ξ_d(0) + [0, −1, π/10, 0.6, 0.4], rounded), held.
 XI0 = np.array([0.0, -1.0, 0.44, 0.89, 0.4])
@@ -515,22 +515,22 @@ def test_the_check_agrees_with_python_on_either_side_of_every_boundary_it_meets(
     """From a valid point along random directions of z (Q, Y, g, r), to where Python's check
     first refuses a point (bisection to a relative 1e-13 in the step), then a relative 1e-7 before and
     after it: the C check counts the same violations as HinfLMI.check_solution on both sides, so its
-    eigenvalues are as good as LAPACK's where it matters, at a threshold."""
-    cfg, robot = MHHinfConfig(), RobotParameters()
-    core, lmi = _core(lib, cfg, robot), _python_lmi(cfg, robot)
+    eigenvalues are as good as LAPACK's where it matters, at a threshold. Under the default tuning
+    and a random one (r_c ≠ 1 among its parameters)."""
     rng = np.random.default_rng(23)
     crossings: set[str] = set()
-    for _ in range(2):
+    for cfg, robot in ((MHHinfConfig(), RobotParameters()), _random_setup(rng)):
+        core, lmi = _core(lib, cfg, robot), _python_lmi(cfg, robot)
         data = _instance(rng, (True, True), dense=False)
         data = LMIData(data.A, 0.3 * data.x_e, data.u_max + 1.0, 50.0, 40.0)
         sol = lmi.solve(data)
         z0 = np.concatenate([sol.Q[np.triu_indices(5)], sol.Y.ravel(), [sol.g, sol.r]])
 
-        def python_bad(z: np.ndarray, data=data) -> list[str]:
+        def python_bad(z: np.ndarray, data=data, lmi=lmi) -> list[str]:
             Q, Y, g, r = unpack(z)
             return lmi.check_solution(data, LMISolution("optimal", Q, Y, g, r, 0, 0.0, ""))
 
-        def c_count(z: np.ndarray, data=data) -> int:
+        def c_count(z: np.ndarray, data=data, core=core) -> int:
             return core.check_point(data.A, data.x_e, data.u_max, data.r_max, data.dissipation, z)
 
         assert python_bad(z0) == [] and c_count(z0) == 0
