@@ -409,6 +409,17 @@ def test_relaxation_policies_equal_python(lib, policy: str) -> None:
     assert max(before, after) <= _bound("paper_fig4", policy, TAU_BOUND["paper_fig4"]), (before, after)
 
 
+def test_least_r_policy_equal_python_with_another_r_c(lib) -> None:
+    """The least-r policy on the paper's run with r_c = 0.6 (29 relaxed instants): ε = r(1 +
+    margin)/r_c − 1 and the bound r_c(1 + ε) are held where r_c ≠ 1, which the default r_c = 1
+    cannot tell from r(1 + margin)·r_c − 1 (mutants of mh_solve_least_r that survived). Torques
+    bitwise Python's: every instance is solved by sdp_ipm on both sides."""
+    before, after, rows = _compare(lib, "paper_fig4", r_c=0.6, **LEAST_R)
+    rows.pop()
+    assert sum(bool(r[2].status & 1) for r in rows) >= 10  # ε > 0 at many instants
+    assert before == after == 0.0
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["fault_half_torque", "fault_heavy_robot", "step_disturbance"])
 def test_fault_runs_equal_python(lib, scenario: str) -> None:
