@@ -421,6 +421,19 @@ def test_least_r_policy_equal_python_with_another_r_c(lib) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.skipif(not POLICIES, reason="MHHinfConfig has no relaxation policies")
+@pytest.mark.parametrize("policy", [p for p in POLICIES if p != "least_r"])
+def test_other_policies_equal_python_with_another_r_c(lib, policy: str) -> None:
+    """joint and ladder as test_least_r_policy_equal_python_with_another_r_c: r_c = 0.6, bitwise
+    (measured: no instant where the two sides' iterations differ)."""
+    changes = {"relaxation": policy, **({"eps_step": 0.5} if policy == "ladder" else {})}
+    before, after, rows = _compare(lib, "paper_fig4", r_c=0.6, **changes)
+    rows.pop()
+    assert sum(bool(r[2].status & 1) for r in rows) >= 10
+    assert before == after == 0.0
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["fault_half_torque", "fault_heavy_robot", "step_disturbance"])
 def test_fault_runs_equal_python(lib, scenario: str) -> None:
     before, after, rows = _compare(lib, scenario, **LEAST_R)
