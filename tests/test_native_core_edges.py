@@ -16,11 +16,14 @@ tests (benchmarks/mutation_c.py; docs/control_quality.md):
   (an "optimal" point the check refuses, in either run; the checked last iterate of lower
   cost; none), the very point and verdict;
 - the last two under AddressSanitizer and UBSan (slow);
-- the check agrees with Python's on either side of each threshold it meets (its eigenvalues).
+- the check agrees with Python's on either side of each threshold it meets (its eigenvalues);
+- performance weights all zero refused, each one alone taken; each measurement that is not
+  finite refused by its name.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
 import subprocess
@@ -553,3 +556,28 @@ def test_the_check_agrees_with_python_on_either_side_of_every_boundary_it_meets(
             assert c_count(after) == len(python_bad(after)), python_bad(after)
             crossings.update(b.split(" ")[0] for b in python_bad(after))
     assert {"(12b)", "(31a)", "(12d_1)", "(12d_2)", "r"} <= crossings, crossings
+
+
+def test_performance_weights_all_zero_are_refused_and_one_positive_is_taken(lib) -> None:
+    """C of (7b) needs a positive weight (MHHinfConfig refuses all zeros too)."""
+    cfg = MHHinfConfig(c_weights=(1.0, 1.0, 1.0, 1.0, 1.0))
+    with pytest.raises(ValueError):
+        MHHinfConfig(c_weights=(0.0, 0.0, 0.0, 0.0, 0.0))
+    with pytest.raises(binding.NativeError, match=r"parameter c1\.\.c5 must be not all zero") as err:
+        _core(lib, config=cfg, c=(0.0, 0.0, 0.0, 0.0, 0.0))
+    assert err.value.code == binding.MH_BAD_PARAMETER
+    for j in range(5):
+        one = tuple(float(k == j) for k in range(5))
+        _core(lib, config=cfg, c=one).evaluate(0.0, XI0)  # made, and it evaluates
+
+
+@pytest.mark.parametrize("j, name", list(enumerate(("x", "y", "phi", "v", "omega"))))
+def test_each_measurement_that_is_not_finite_is_refused_by_name(lib, j: int, name: str) -> None:
+    core = _core(lib)
+    for bad in (math.nan, math.inf, -math.inf):
+        xi = XI0.copy()
+        xi[j] = bad
+        with pytest.raises(binding.NativeError, match=rf"measurement {name} is not finite") as err:
+            core.evaluate(0.0, xi)
+        assert err.value.code == binding.MH_BAD_INPUT
+    assert core.evaluate(0.0, XI0).solves >= 1  # the refusals left the core as it was
