@@ -581,3 +581,29 @@ def test_each_measurement_that_is_not_finite_is_refused_by_name(lib, j: int, nam
             core.evaluate(0.0, xi)
         assert err.value.code == binding.MH_BAD_INPUT
     assert core.evaluate(0.0, XI0).solves >= 1  # the refusals left the core as it was
+
+
+def test_the_status_in_a_state_is_checked_and_restored(lib) -> None:
+    """Entry 42 of the state is the last sampling instant's status bits (0..63): any other value
+    is refused by name, and one that is taken is the one get_state gives back."""
+    core = _core(lib)
+    core.evaluate(0.0, XI0)
+    state = core.get_state()
+    for bad in (64.0, -1.0, 1.5, math.nan):
+        spoiled = state.copy()
+        spoiled[42] = bad
+        with pytest.raises(binding.NativeError, match=r"sample_status must be an integer in 0\.\.63"):
+            core.set_state(spoiled)
+    for status in (0.0, 1.0, 33.0, 63.0):
+        taken = state.copy()
+        taken[42] = status
+        core.set_state(taken)
+        assert np.array_equal(core.get_state(), taken)
+
+
+def test_solve_instance_takes_the_four_forms_only(lib) -> None:
+    core = _core(lib)
+    A, x_e, u_max = np.eye(5), np.full(5, 0.1), np.array([2.0, 2.0])
+    for form in (-1, 4):
+        with pytest.raises(binding.NativeError, match="bad form"):
+            core.solve_instance(form, A, x_e, u_max, 1.0, 0.5)
