@@ -420,6 +420,18 @@ def test_least_r_policy_equal_python_with_another_r_c(lib) -> None:
     assert before == after == 0.0
 
 
+@pytest.mark.skipif(not POLICIES, reason="MHHinfConfig has no relaxation policies")
+def test_joint_policy_restarts_as_python_where_12e_admits_nothing(lib) -> None:
+    """step_disturbance under joint: at 11 instants (12e) fails at r_c and at the relaxed bound
+    (both certified infeasible in C), and the instant restarts without it, as in Python; torques
+    bitwise Python's (1 s). The joint policy's failed second solve is reached only here."""
+    before, after, rows = _compare(lib, "step_disturbance", relaxation="joint")
+    verdicts = rows.pop()
+    assert sum(bool(r[2].status & 32) for r in rows) == 11
+    assert verdicts["infeasible"] == 22 and verdicts["none"] == 0
+    assert before == after == 0.0
+
+
 @pytest.mark.slow
 @pytest.mark.skipif(not POLICIES, reason="MHHinfConfig has no relaxation policies")
 @pytest.mark.parametrize("policy", [p for p in POLICIES if p != "least_r"])
