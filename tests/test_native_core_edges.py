@@ -35,7 +35,7 @@ import numpy as np
 import pytest
 
 from fmu_controller.config import MHHinfConfig
-from fmu_controller.lmi import LMIData, LMISolution, unpack
+from fmu_controller.lmi import LMIData, LMISolution, _svec_indices, unpack
 from fmus.native.controller import binding
 from plant_models import RobotParameters
 from plant_models.timing import same_instant
@@ -178,7 +178,7 @@ def _infeasible_instance(lib, seed: int, key: tuple[bool, bool], r_max: float | 
     G = np.zeros((h.size, form.n_vars))
     for j in range(form.n_vars):
         G[form.indices[form.indptr[j] : form.indptr[j + 1]], j] = values[form.indptr[j] : form.indptr[j + 1]]
-    sizes = [1] * (int(key[0]) + int(key[1])) + list(lmi.form.sizes)
+    sizes = [int(n) for n in form._ipm.sizes]  # the scalar rows, then the PSD blocks
 
     def certified(y: np.ndarray) -> bool:
         return core.certifies_infeasible(
@@ -198,13 +198,9 @@ def _blocks(y: np.ndarray, sizes: list[int]) -> list[np.ndarray]:
     out, off = [], 0
     for n in sizes:
         M = np.zeros((n, n))
-        rows, cols = np.triu_indices(n)
-        order = np.lexsort((rows, cols))  # column by column
-        v = y[off : off + n * (n + 1) // 2]
-        M[rows[order], cols[order]] = v
-        M = M + M.T - np.diag(np.diag(M))
-        M[~np.eye(n, dtype=bool)] /= np.sqrt(2.0)
-        out.append(M)
+        rows, cols, scale = _svec_indices(n)
+        M[rows, cols] = y[off : off + n * (n + 1) // 2] / scale
+        out.append(M + M.T - np.diag(np.diag(M)))
         off += n * (n + 1) // 2
     return out
 
@@ -220,11 +216,8 @@ def _certificate(h: np.ndarray, z: np.ndarray) -> np.ndarray:
 
 
 def _svec_of(M, n: int):
-    rows, cols = np.triu_indices(n)
-    order = np.lexsort((rows, cols))
-    return cp.hstack(
-        [M[i, j] * (1.0 if i == j else np.sqrt(2.0)) for i, j in zip(rows[order], cols[order], strict=True)]
-    )
+    """The svec of a cvxpy matrix (n, n), in the solver's order (lmi._svec_indices)."""
+    return cp.hstack([M[i, j] * sc for i, j, sc in zip(*_svec_indices(n), strict=True)])
 
 
 def _cone_direction_moving_one_column(G: np.ndarray, h: np.ndarray, sizes: list[int], j: int) -> np.ndarray:
@@ -249,10 +242,8 @@ def _into_cone(w: np.ndarray, sizes: list[int]) -> np.ndarray:
     for n, M in zip(sizes, _blocks(w, sizes), strict=True):
         lam, V = np.linalg.eigh(M)
         P = (V * np.maximum(lam, 0.0)) @ V.T
-        rows, cols = np.triu_indices(n)
-        order = np.lexsort((rows, cols))
-        r, c = rows[order], cols[order]
-        out[off : off + n * (n + 1) // 2] = np.where(r == c, 1.0, np.sqrt(2.0)) * P[r, c]
+        rows, cols, scale = _svec_indices(n)
+        out[off : off + n * (n + 1) // 2] = scale * P[rows, cols]
         off += n * (n + 1) // 2
     return out
 
