@@ -397,24 +397,32 @@ def test_paper_run_equal_python(lib) -> None:
 POLICIES = getattr(importlib.import_module("fmu_controller.config"), "RELAXATION_POLICIES", ())
 
 
+def _policy(policy: str) -> dict[str, object]:
+    """The configuration changes that select a relaxation policy (ladder with rungs of 0.5)."""
+    return {"relaxation": policy, **({"eps_step": 0.5} if policy == "ladder" else {})}
+
+
 @pytest.mark.slow
 @pytest.mark.skipif(not POLICIES, reason="MHHinfConfig has no relaxation policies")
 @pytest.mark.parametrize("policy", POLICIES)
 def test_relaxation_policies_equal_python(lib, policy: str) -> None:
     """Each of S3's relaxation policies (MHHinfConfig.relaxation) on the paper's run."""
-    changes = {"relaxation": policy} if policy != "ladder" else {"relaxation": policy, "eps_step": 0.5}
-    before, after, rows = _compare(lib, "paper_fig4", **changes)
+    before, after, rows = _compare(lib, "paper_fig4", **_policy(policy))
     rows.pop()
     assert any(r[2].status & 1 for r in rows)
     assert max(before, after) <= _bound("paper_fig4", policy, TAU_BOUND["paper_fig4"]), (before, after)
 
 
-def test_least_r_policy_equal_python_with_another_r_c(lib) -> None:
-    """The least-r policy on the paper's run with r_c = 0.6 (29 relaxed instants): ε = r(1 +
-    margin)/r_c − 1 and the bound r_c(1 + ε) are held where r_c ≠ 1, which the default r_c = 1
-    cannot tell from r(1 + margin)·r_c − 1 (mutants of mh_solve_least_r that survived). Torques
-    bitwise Python's: every instance is solved by sdp_ipm on both sides."""
-    before, after, rows = _compare(lib, "paper_fig4", r_c=0.6, **LEAST_R)
+@pytest.mark.parametrize(
+    "policy", [p if p == "least_r" else pytest.param(p, marks=pytest.mark.slow) for p in POLICIES]
+)
+def test_policies_equal_python_with_another_r_c(lib, policy: str) -> None:
+    """Each policy on the paper's run with r_c = 0.6 (29 relaxed instants): ε = r(1 + margin)/r_c
+    − 1, the bounds r_c(1 + ε) and the Lyapunov ratio are held where r_c ≠ 1, which the default
+    r_c = 1 cannot tell from a product (mutants of mh_solve_least_r that survived). Torques
+    bitwise Python's: every instance is solved by sdp_ipm on both sides (measured: no instant
+    where the two sides' iterations differ). least_r is fast (2 s), the others slow."""
+    before, after, rows = _compare(lib, "paper_fig4", r_c=0.6, **_policy(policy))
     rows.pop()
     assert sum(bool(r[2].status & 1) for r in rows) >= 10  # ε > 0 at many instants
     assert before == after == 0.0
@@ -429,19 +437,6 @@ def test_joint_policy_restarts_as_python_where_12e_admits_nothing(lib) -> None:
     verdicts = rows.pop()
     assert sum(bool(r[2].status & 32) for r in rows) == 11
     assert verdicts["infeasible"] == 22 and verdicts["none"] == 0
-    assert before == after == 0.0
-
-
-@pytest.mark.slow
-@pytest.mark.skipif(not POLICIES, reason="MHHinfConfig has no relaxation policies")
-@pytest.mark.parametrize("policy", [p for p in POLICIES if p != "least_r"])
-def test_other_policies_equal_python_with_another_r_c(lib, policy: str) -> None:
-    """joint and ladder as test_least_r_policy_equal_python_with_another_r_c: r_c = 0.6, bitwise
-    (measured: no instant where the two sides' iterations differ)."""
-    changes = {"relaxation": policy, **({"eps_step": 0.5} if policy == "ladder" else {})}
-    before, after, rows = _compare(lib, "paper_fig4", r_c=0.6, **changes)
-    rows.pop()
-    assert sum(bool(r[2].status & 1) for r in rows) >= 10
     assert before == after == 0.0
 
 
