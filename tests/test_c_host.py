@@ -17,9 +17,9 @@ import pytest
 from fmpy import extract, read_model_description
 
 from cosim.export.ecos import ecos_env, libpython_path
+from tests.c_host_support import compile_host, host_arguments, host_rows
 from tests.fmu_support import OK, Slave, built_fmus  # noqa: F401 - the session fixture
 
-SOURCE = Path(__file__).resolve().parent.parent / "examples" / "c_host" / "fmi2_host.c"
 COMPILER = shutil.which("cc") or shutil.which("gcc")
 #: A measurement held for the whole run: ξ_d(0) + [0, −1, π/10, 0.6, 0.4] of the paper, rounded.
 MEASUREMENT = {"x": 0.0, "y": -1.0, "phi": 0.44, "v": 0.89, "omega": 0.4}
@@ -42,18 +42,14 @@ pytestmark = pytest.mark.skipif(_unavailable() is not None, reason=_unavailable(
 
 @pytest.fixture(scope="module")
 def host(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    binary = tmp_path_factory.mktemp("c_host") / "fmi2_host"
-    subprocess.run([COMPILER, "-O2", "-Wall", "-Werror", "-o", str(binary), str(SOURCE), "-ldl"], check=True)
-    return binary
+    return compile_host(COMPILER or "cc", tmp_path_factory.mktemp("c_host") / "fmi2_host", "-ldl")
 
 
 def host_command(host: Path, fmu: Path, unzipped: Path) -> list[str]:
     md = read_model_description(str(fmu))
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    model = md.coSimulation.modelIdentifier
-    settings = [f"{vr[name]}={value!r}" for name, value in MEASUREMENT.items()]
-    return [str(host), str(unzipped), model, md.guid, repr(STEP), str(N), *settings, "--",
-            *(str(vr[name]) for name in OUTPUTS)]
+    return [str(host), str(unzipped),
+            *host_arguments(md.coSimulation.modelIdentifier, md.guid, vr, STEP, N, MEASUREMENT, OUTPUTS)]
 
 
 def test_the_c_host_computes_what_fmpy_computes(
@@ -65,7 +61,7 @@ def test_the_c_host_computes_what_fmpy_computes(
     run = subprocess.run(host_command(host, fmu, unzipped), env=env, capture_output=True, text=True,
                          timeout=300)
     assert run.returncode == 0, run.stderr
-    from_c = np.array([[float(x) for x in line.split(",")] for line in run.stdout.splitlines()])
+    from_c = host_rows(run.stdout)
     assert from_c.shape == (N + 1, 1 + len(OUTPUTS))
 
     rows = []

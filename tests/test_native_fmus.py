@@ -39,6 +39,7 @@ from fmpy.validation import validate_fmu
 
 from fmus.native import build as native
 from plant_models.robot import Robot
+from tests.c_host_support import compile_host, host_arguments, host_rows
 from tests.fmu_support import DISCARD, ERROR, OK, STATE, Slave, built_fmus, extracted  # noqa: F401
 from tests.test_fmus import (
     DRIVERS,
@@ -55,7 +56,6 @@ ROOT = Path(__file__).resolve().parent.parent
 HERE = Path(__file__).resolve().parent
 STUB_CORE = HERE / "native" / "stub_core"
 CYCLES = HERE / "native" / "fmi2_cycles.c"
-C_HOST = ROOT / "examples" / "c_host" / "fmi2_host.c"
 COMPILER = shutil.which("cc") or shutil.which("gcc")
 PLANT, CONTROLLER, SAMPLED = "WMRPlantNative", "MHHinfControllerNative", "SampledSignalNative"
 TWIN = {PLANT: "WMRPlant", CONTROLLER: "MHHinfController", SAMPLED: "SampledSignal"}
@@ -621,9 +621,7 @@ def test_closed_loop_of_both_native_fmus_equals_the_python_engine_bitwise(native
 # -- outside Python ------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def c_host(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    binary = tmp_path_factory.mktemp("c_host") / "fmi2_host"
-    subprocess.run([COMPILER, "-O2", "-Wall", "-Werror", "-o", str(binary), str(C_HOST), "-ldl"], check=True)
-    return binary
+    return compile_host(COMPILER or "cc", tmp_path_factory.mktemp("c_host") / "fmi2_host", "-ldl")
 
 
 @pytest.mark.parametrize("name", [PLANT, CONTROLLER])
@@ -639,11 +637,11 @@ def test_the_c_host_runs_the_native_fmu_with_an_empty_environment(native_fmus, c
         settings = {"x0": 0.1, "y0": -1.0, "phi0": 0.4, "v0": 0.6, "omega0": 0.4, "tau1": 3.0, "tau2": -1.0,
                     "w1": 2.0}
         outputs, step, n = ("x", "y", "phi", "v", "omega", "tau1_applied"), 0.01, 50
-    command = ["env", "-i", str(c_host), str(unzipped), md.coSimulation.modelIdentifier, md.guid, repr(step),
-               str(n), *(f"{vr[k]}={v!r}" for k, v in settings.items()), "--", *(str(vr[k]) for k in outputs)]
+    command = ["env", "-i", str(c_host), str(unzipped),
+               *host_arguments(md.coSimulation.modelIdentifier, md.guid, vr, step, n, settings, outputs)]
     run = subprocess.run(command, capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr
-    from_c = np.array([[float(x) for x in line.split(",")] for line in run.stdout.splitlines()])
+    from_c = host_rows(run.stdout)
     rows = []
     with Slave(path, "fmpy") as s:
         s.initialize(0.0, settings)

@@ -29,9 +29,9 @@ from cosim.fmu_build import build
 from cosim.scenario.format import load_scenario
 from cosim.system import controller_parameters
 from fmus.native.build import MINGW
+from tests.c_host_support import compile_host, host_arguments, host_rows
 from tests.fmu_support import built_fmus  # noqa: F401
 
-HOST = Path(__file__).resolve().parent.parent / "examples" / "c_host" / "fmi2_host.c"
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 WINE = shutil.which("wine")
 CC = shutil.which("cc") or shutil.which("gcc")
@@ -69,12 +69,11 @@ def native(built_fmus: dict[str, Path]) -> dict[str, Path]:
 def hosts(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """The C host for linux64 (cc) and for win64 (mingw-w64), and a Wine prefix of its own."""
     folder = tmp_path_factory.mktemp("hosts")
-    subprocess.run([CC, "-O2", "-Wall", "-Werror", "-o", str(folder / "host"), str(HOST), "-ldl"], check=True)
-    subprocess.run([MINGW, "-O2", "-Wall", "-Werror", "-o", str(folder / "host.exe"), str(HOST)], check=True)
+    compile_host(CC or "cc", folder / "host", "-ldl")
+    compile_host(MINGW, folder / "host.exe")
     fp8 = subprocess.run([MINGW, "-print-file-name=CRT_fp8.o"], capture_output=True, text=True,
                          check=True).stdout.strip()
-    subprocess.run([MINGW, "-O2", "-Wall", "-Werror", "-o", str(folder / "host53.exe"), str(HOST), fp8],
-                   check=True)  # starts with the x87 precision at 53 bits, as Windows' default is
+    compile_host(MINGW, folder / "host53.exe", fp8)  # starts with the x87 precision at 53 bits, as Windows'
     return {"linux64": folder / "host", "win64": folder / "host.exe", "win64-53": folder / "host53.exe",
             "prefix": folder / "wine"}
 
@@ -89,7 +88,7 @@ def unpacked(fmu: Path, folder: Path) -> tuple[Path, str, dict[str, str]]:
     return folder, guid.group(1), dict(re.findall(r'name="([^"]+)" valueReference="(\d+)"', md))
 
 
-def run(hosts: dict[str, Path], platform: str, folder: Path, model: str, args: list[str],
+def run(hosts: dict[str, Path], platform: str, folder: Path, args: list[str],
         resources: str | None = None) -> np.ndarray:
     """The host's rows (time and the outputs) for the FMU extracted in ``folder``."""
     # Wine names Unix files by the locale's character set: UTF-8, as the file system's names are
@@ -100,14 +99,14 @@ def run(hosts: dict[str, Path], platform: str, folder: Path, model: str, args: l
         command = [WINE or "wine", str(hosts[platform]), f"Z:{folder}"]
     if resources is not None:
         env["FMI2_HOST_RESOURCES"] = resources
-    done = subprocess.run([*command, model, *args], capture_output=True, text=True, env=env, timeout=300)
+    done = subprocess.run([*command, *args], capture_output=True, text=True, env=env, timeout=300)
     assert done.returncode == 0, f"{platform}: {done.stderr[-2000:]}"
-    return np.array([[float(v) for v in line.split(",")] for line in done.stdout.splitlines()])
+    return host_rows(done.stdout)
 
 
 def controller_args(guid: str, vr: dict[str, str], n: int) -> list[str]:
-    return [guid, "0.2", str(n), *(f"{vr[k]}={v!r}" for k, v in MEASUREMENT.items()), "--",
-            *(vr[k] for k in ("tau1", "tau2", "gamma", "x_d", "eps"))]
+    return host_arguments("MHHinfControllerNative", guid, vr, 0.2, n, MEASUREMENT,
+                          ("tau1", "tau2", "gamma", "x_d", "eps"))
 
 
 #: The references of the shipped scenarios, and how far the win64 controller's torque may be from
@@ -132,10 +131,10 @@ def test_the_win64_controller_computes_what_the_linux64_one_does(native, hosts, 
         fmu = configured_copy(fmu, tmp_path / "configured.fmu", starts={"reference": text})
     folder, guid, vr = unpacked(fmu, tmp_path / "controller")
     args = controller_args(guid, vr, 100)
-    linux = run(hosts, "linux64", folder, "MHHinfControllerNative", args)
+    linux = run(hosts, "linux64", folder, args)
     assert linux.shape == (101, 6) and np.any(linux[:, 1] != linux[0, 1])
     for platform in ("win64", "win64-53"):
-        windows = run(hosts, platform, folder, "MHHinfControllerNative", args)
+        windows = run(hosts, platform, folder, args)
         if TORQUE_BOUND[reference] == 0.0:
             np.testing.assert_array_equal(windows, linux, err_msg=platform)
         else:
@@ -146,12 +145,12 @@ def test_the_win64_controller_computes_what_the_linux64_one_does(native, hosts, 
 def test_the_win64_robot_computes_bitwise_what_the_linux64_one_does(native, hosts, tmp_path) -> None:
     folder, guid, vr = unpacked(native["WMRPlantNative"], tmp_path / "robot")
     inputs = {"tau1": 1.5, "tau2": -1.0, "w1": 2.0, "phi0": 0.3, "v0": 0.5}
-    args = [guid, "0.01", "1000", *(f"{vr[k]}={v!r}" for k, v in inputs.items()), "--",
-            *(vr[k] for k in ("x", "y", "phi", "v", "omega", "tau1_applied"))]
-    linux = run(hosts, "linux64", folder, "WMRPlantNative", args)
+    args = host_arguments("WMRPlantNative", guid, vr, 0.01, 1000, inputs,
+                          ("x", "y", "phi", "v", "omega", "tau1_applied"))
+    linux = run(hosts, "linux64", folder, args)
     assert linux.shape == (1001, 7) and linux[-1, 3] != linux[0, 3]
     for platform in ("win64", "win64-53"):
-        windows = run(hosts, platform, folder, "WMRPlantNative", args)
+        windows = run(hosts, platform, folder, args)
         np.testing.assert_array_equal(windows, linux, err_msg=platform)
 
 
@@ -163,10 +162,10 @@ def test_resources_in_a_folder_whose_name_is_not_ascii(native, hosts, tmp_path) 
     odd = tmp_path / ODD / "resources"
     shutil.copytree(folder / "resources", odd)
     uri = "file:///Z:" + urllib.parse.quote(str(odd))
-    args = [guid, "0.005", "5", "--", vr["y"]]
-    want = run(hosts, "linux64", folder, "SampledSignalNative", args)
+    args = host_arguments("SampledSignalNative", guid, vr, 0.005, 5, {}, ("y",))
+    want = run(hosts, "linux64", folder, args)
     np.testing.assert_array_equal(want[:, 1], [0.0, 0.0, -2.5, 3.0, 1e-300, 1e-300])
-    np.testing.assert_array_equal(run(hosts, "win64", folder, "SampledSignalNative", args, uri), want)
+    np.testing.assert_array_equal(run(hosts, "win64", folder, args, uri), want)
 
     controller = configured_copy(native["MHHinfControllerNative"], tmp_path / "circle.fmu",
                                  starts={"reference": CIRCLE})
@@ -175,9 +174,9 @@ def test_resources_in_a_folder_whose_name_is_not_ascii(native, hosts, tmp_path) 
     shutil.copytree(folder / "resources", odd)
     uri = "file:///Z:" + urllib.parse.quote(str(odd))
     args = controller_args(guid, vr, 5)
-    want = run(hosts, "linux64", folder, "MHHinfControllerNative", args)
-    got = run(hosts, "win64", folder, "MHHinfControllerNative", args, uri)
+    want = run(hosts, "linux64", folder, args)
+    got = run(hosts, "win64", folder, args, uri)
     np.testing.assert_array_equal(got, want)
     plain, _, _ = unpacked(native["MHHinfControllerNative"], tmp_path / "eight")
-    eight = run(hosts, "linux64", plain, "MHHinfControllerNative", args)
+    eight = run(hosts, "linux64", plain, args)
     assert not np.array_equal(want[:, 4], eight[:, 4])  # x_d is the circle's: the start was read
