@@ -1,10 +1,12 @@
 """The interior-point method of today against that of a git revision, on the paper's solves.
 
-    python benchmarks/bench_ipm.py [--against HEAD~1] [--repeat 5] [--scenario scenarios/paper_fig4.toml]
+    python benchmarks/bench_ipm.py [--against HEAD~1] [--against-opt=-O2] [--repeat 5]
+                                   [--scenario scenarios/paper_fig4.toml]
 
 Records every instance the controller hands ``fmu_controller/sdp_ipm.c`` in one run of the
 scenario on the Python engine, compiles the working tree's sdp_ipm.c and the one of
-``--against`` (``git show REV:fmu_controller/sdp_ipm.c``) with the native FMUs' flags, and
+``--against`` (``git show REV:fmu_controller/sdp_ipm.c``) with the native FMUs' flags (the
+other's optimisation level replaced by ``--against-opt`` where given), and
 solves each instance with both, interleaved, ``--repeat`` times, timed by the thread's CPU time
 (ctypes' call included, a few µs). Prints the median and p99 per solve of each, the ratio of
 the medians, the iterations, and whether the two give the same point and status to the bit.
@@ -48,8 +50,10 @@ def record(scenario: Path) -> list[tuple]:
     return seen
 
 
-def compile_library(source: Path, out: Path) -> ctypes.CDLL:
-    flags = [f for f in CFLAGS if f != "-pedantic"]
+def compile_library(source: Path, out: Path, opt: str | None = None) -> ctypes.CDLL:
+    """The library of ``source`` with the native FMUs' flags, ``opt`` (e.g. "-O2") for theirs."""
+    flags = [f for f in CFLAGS if f != "-pedantic" and not (opt and f.startswith("-O"))]
+    flags += [opt] if opt else []
     subprocess.run(["cc", *flags, "-fPIC", "-shared", "-o", str(out), str(source), "-lm"], check=True)
     lib = ipm.load(out)
     if lib is None:
@@ -60,6 +64,8 @@ def compile_library(source: Path, out: Path) -> ctypes.CDLL:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--against", default="HEAD~1", help="git revision of the other sdp_ipm.c")
+    parser.add_argument("--against-opt", default=None,
+                        help="the other library's optimisation level instead of the FMUs' (e.g. -O2)")
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--scenario", type=Path, default=ROOT / "scenarios" / "paper_fig4.toml")
     args = parser.parse_args()
@@ -68,8 +74,9 @@ def main() -> None:
         old_source = Path(tmp) / "old_sdp_ipm.c"
         old_source.write_bytes(subprocess.run(["git", "show", f"{args.against}:fmu_controller/sdp_ipm.c"],
                                               cwd=ROOT, check=True, capture_output=True).stdout)
+        other = args.against + (f" {args.against_opt}" if args.against_opt else "")
         libs = {"working tree": compile_library(ROOT / "fmu_controller" / "sdp_ipm.c", Path(tmp) / "new.so"),
-                args.against: compile_library(old_source, Path(tmp) / "old.so")}
+                other: compile_library(old_source, Path(tmp) / "old.so", args.against_opt)}
         times: dict[str, list[float]] = {name: [] for name in libs}
         iterations: dict[str, list[int]] = {name: [] for name in libs}
         points: dict[str, list[tuple[int, bytes]]] = {name: [] for name in libs}

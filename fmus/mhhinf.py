@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 from pythonfmu import DefaultExperiment
 
 from fmu_controller.base import same_instant
 from fmu_controller.config import RELAXATION_POLICIES, MHHinfConfig
-from fmu_controller.mh_hinf import MovingHorizonHinf
 from fmus.controller import ControllerSlave
 from fmus.guard import non_negative
+
+if TYPE_CHECKING:  # imported by make_controller: the class alone, whose variables a scenario's
+    # check reads, then imports no solver (scipy, Clarabel)
+    from fmu_controller.mh_hinf import MovingHorizonHinf
 
 _C_UNITS = ("1/m", "1/m", "1/rad", "s/m", "s/rad")
 
@@ -97,19 +100,23 @@ class MHHinfController(ControllerSlave):
         )
 
     def make_controller(self) -> MovingHorizonHinf:
+        from fmu_controller.mh_hinf import MovingHorizonHinf
+
         return MovingHorizonHinf(self.config(), self.reference(), self.model(), self.start_time)
+
+    @property
+    def _mh(self) -> MovingHorizonHinf:
+        """The controller, as the class that :meth:`make_controller` makes."""
+        return cast("MovingHorizonHinf", self.controller)
 
     def hold_until(self) -> float | None:
         """With ``sample_hold`` = 1, the next sampling instant: the outputs are held until then."""
         if not self.values["sample_hold"]:
             return None
-        controller = self.controller
-        assert isinstance(controller, MovingHorizonHinf)
-        return controller.next_sample_time()
+        return self._mh.next_sample_time()
 
     def advance(self, t: float, h: float) -> str | None:
-        controller = self.controller
-        assert isinstance(controller, MovingHorizonHinf)
+        controller = self._mh
         t_next = controller.next_sample_time()  # the instant after the one just evaluated
         if t + h > t_next and not same_instant(t + h, t_next):
             return (

@@ -1,6 +1,6 @@
 """The native controller core (fmus/native/controller/mhhinf.c) against the Python controller.
 
-The core is compiled here (cc -std=c99 -O2 -fPIC -shared, -lm) and loaded with ctypes
+The core is compiled here (cc -std=c99 -O3 -fPIC -shared, -lm) and loaded with ctypes
 (fmus/native/controller/binding.py). What is held:
   - the generated LMI data (lmi_data.h) is what fmus/native/generate.py writes now, and the
     C-evaluated conic data equal _ConicForm's (bitwise for the A(t) of (8), to 1e-15 relative

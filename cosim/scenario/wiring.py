@@ -54,7 +54,8 @@ class EventSpec:
 def builtin_variables(controller_kind: str) -> dict[str, dict[str, str]]:
     """{instance: {variable: causality}} of the built-in plant and controller FMU classes.
 
-    Only the controller kind's own FMU class is imported (the MH-H∞ one brings its solver).
+    Only the controller kind's own FMU class is imported; it imports its solver only when it
+    makes its controller (fmus/mhhinf.py), which a probe does not.
     """
     from fmus.plant import WMRPlant
 

@@ -13,7 +13,7 @@ variables it takes over unchanged: :func:`build_native` reads the twin's finishe
   and generation tool, needsExecutionTool="false", and ``<SourceFiles>`` (FMI 2.0's source-code
   FMU);
 * compiles ``binaries/linux64/<id>.so`` with the system C compiler (``$CC`` or ``cc``;
-  ``-std=c99 -O2``, no fast-math, no contraction into fused multiply-adds, symbols hidden but
+  ``-std=c99 -O3``, no fast-math, no contraction into fused multiply-adds, symbols hidden but
   the fmi2 functions) and checks with ``readelf -d`` that it needs libc and libm only, and with
   ``nm -D`` that it exports the FMI 2.0 co-simulation functions;
 * cross-compiles ``binaries/win64/<id>.dll`` with mingw-w64 (``x86_64-w64-mingw32-gcc``) where
@@ -71,7 +71,7 @@ FMI2_FUNCTIONS = (
 ALLOWED_NEEDED = frozenset({"libc.so.6", "libm.so.6"})
 ALLOWED_DLLS = frozenset({"kernel32.dll", "msvcrt.dll"})
 #: Compiler flags: C99, optimised, IEEE arithmetic as Python's (no fast-math, no FMA contraction).
-CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-fno-fast-math", "-Wall", "-Wextra", "-pedantic")
+CFLAGS = ("-std=c99", "-O3", "-ffp-contract=off", "-fno-fast-math", "-Wall", "-Wextra", "-pedantic")
 MINGW = "x86_64-w64-mingw32-gcc"
 #: Exported by the DLL besides the fmi2 functions: sdp_ipm.c marks its entry point dllexport on
 #: Windows for the Python extension it also builds (harmless to an FMI host).

@@ -1,6 +1,6 @@
 """ctypes binding of the native controller core (mhhinf.c), for tests and benchmarks.
 
-:func:`build` compiles the core into a shared library (``cc -std=c99 -O2 -fPIC -shared``,
+:func:`build` compiles the core into a shared library (``cc -std=c99 -O3 -fPIC -shared``,
 libc and libm only); :class:`NativeCore` drives it with the interface of
 ``fmu_controller.mh_hinf.MovingHorizonHinf`` (``evaluate``, ``reset``, ``get_state``,
 ``set_state``).
@@ -41,7 +41,7 @@ def build(out_dir: Path, extra: Sequence[str] = (), cc: str | None = None) -> Pa
     cmd = [
         cc or os.environ.get("CC", "cc"),
         "-std=c99",
-        "-O2",
+        "-O3",
         "-fPIC",
         "-shared",
         *WARNINGS,

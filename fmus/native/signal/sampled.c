@@ -161,7 +161,7 @@ static int read_table(table *tab, const fmu_instance *inst, char *msg) {
     }
     for (line = text;; line = stop + 1) { /* every line, the last one too (perhaps empty) */
         const char *end;
-        double t;
+        double t = 0.0; /* set by parse_row; initialised for -O3's -Wmaybe-uninitialized */
         int bad;
         stop = memchr(line, '\n', (size_t)(text + size - line));
         if (stop == NULL) stop = text + size;
