@@ -9,6 +9,7 @@ import platform
 import shutil
 import subprocess
 import zipfile
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -108,6 +109,9 @@ def test_bad_input_is_refused_not_read(lib) -> None:
     nan = np.array([1.0, np.nan])
     code, _, _ = ipm.ConicIPM(lib, [1, 1], colptr, rows, np.array([1.0])).solve(values, nan)
     assert code == ipm.BAD_INPUT  # data that are not finite
+    one = csc(np.array([[1.0]]))
+    code, _, _ = ipm.ConicIPM(lib, [1, 0], one[0], one[1], np.array([1.0])).solve(one[2], np.ones(1))
+    assert code == ipm.BAD_INPUT  # a block of no rows (its svec length 0 would still add up to m)
 
 
 def _instances() -> list[LMIData]:
@@ -191,12 +195,81 @@ def test_shapes_are_checked_before_the_call(lib) -> None:
 
 
 def test_unsorted_rows_and_bad_settings_are_refused(lib) -> None:
-    G = np.array([[1.0], [1.0]])
-    solver = ipm.ConicIPM(lib, [1, 1], np.array([0, 2]), np.array([1, 0]), np.array([1.0]))
-    assert solver.solve(np.ones(2), np.ones(2))[0] == ipm.BAD_INPUT  # rows of a column not increasing
+    for rows in ([1, 0], [0, 0]):  # rows of a column decreasing, and a row twice
+        solver = ipm.ConicIPM(lib, [1, 1], np.array([0, 2]), np.array(rows), np.array([1.0]))
+        assert solver.solve(np.ones(2), np.ones(2))[0] == ipm.BAD_INPUT, rows
+
+
+#: Settings out of their ranges (sdp_ipm_solve's comment), and the values just inside them.
+BAD_SETTINGS = [("tol_gap_abs", -1e-9), ("tol_gap_rel", -1e-9), ("tol_feas", -1e-9), ("max_iter", -1),
+                ("max_iter", 1001), ("step_fraction", 0.0), ("step_fraction", 1.0), ("step_fraction", 1.5),
+                ("regularization", -1e-9), ("tol_feas", float("nan")), ("regularization", float("inf"))]
+GOOD_SETTINGS = [("tol_gap_abs", 0.0), ("max_iter", 1000), ("step_fraction", 0.999), ("regularization", 0.0)]
+
+
+@pytest.mark.parametrize(("field", "value", "taken"),
+                         [(*b, False) for b in BAD_SETTINGS] + [(*g, True) for g in GOOD_SETTINGS])
+def test_each_setting_is_checked_against_its_own_range(lib, field: str, value: float, taken: bool) -> None:
+    """Each setting alone out of its range is refused, and each alone at the edge of its range
+    is taken: minimise x subject to x ≥ 1 is then solved (x = 1)."""
+    colptr, rows, values = csc(np.array([[-1.0]]))
+    settings = replace(ipm.IPMSettings(), **{field: value})
+    solver = ipm.ConicIPM(lib, [1], colptr, rows, np.array([1.0]), settings)
+    code, x, _ = solver.solve(values, np.array([-1.0]))
+    if taken:
+        assert code == ipm.SOLVED and x[0] == pytest.approx(1.0, abs=1e-8)
+    else:
+        assert code == ipm.BAD_INPUT
+
+
+@pytest.mark.parametrize(("tol_gap_abs", "tol_gap_rel"), [(1e-6, 0.0), (0.0, 1e-6)])
+def test_either_gap_tolerance_alone_ends_the_solve(lib, tol_gap_abs: float, tol_gap_rel: float) -> None:
+    """The gap test takes the absolute or the relative tolerance: with the other at 0, the
+    largest eigenvalue of a 6×6 matrix (about 4.4) is still solved, to that tolerance."""
+    rng = np.random.default_rng(0)
+    M = rng.normal(size=(6, 6))
+    M = M + M.T
+    G = np.concatenate([-svec(np.eye(6)), [-1.0]])[:, None]
+    h = np.concatenate([-svec(M), [100.0]])
     colptr, rows, values = csc(G)
-    bad = ipm.ConicIPM(lib, [1, 1], colptr, rows, np.array([1.0]), ipm.IPMSettings(step_fraction=1.5))
-    assert bad.solve(values, np.ones(2))[0] == ipm.BAD_INPUT
+    settings = ipm.IPMSettings(tol_gap_abs=tol_gap_abs, tol_gap_rel=tol_gap_rel)
+    code, x, _ = ipm.ConicIPM(lib, [6, 1], colptr, rows, np.array([1.0]), settings).solve(values, h)
+    assert code == ipm.SOLVED
+    assert x[0] == pytest.approx(np.linalg.eigvalsh(M).max(), rel=1e-5)
+
+
+def test_a_large_optimal_cost_is_no_sign_of_unboundedness(lib) -> None:
+    """minimise −10⁵ x subject to 0 ≤ x ≤ 10, the lower bound written as 10⁹ x ≥ 0: the cost
+    at the optimum, −10⁶, is large against h (10), but the problem is bounded (x = 10)."""
+    code, x = solve(lib, [1, 1], np.array([[1.0], [-1e9]]), np.array([10.0, 0.0]), np.array([-1e5]))
+    assert code == ipm.SOLVED
+    assert x[0] == pytest.approx(10.0, rel=1e-9)
+
+
+def test_a_rank_one_optimum_and_its_infeasible_twin(lib) -> None:
+    """minimise x1 + x2 subject to [[x1, 1], [1, x2]] ⪰ 0 (x1 x2 ≥ 1) and x1 + x2 ≤ b: for b = 3
+    the optimum x = (1, 1), where the block is the rank-one [[1, 1], [1, 1]]; for b = 1 there is
+    no point (x1 + x2 ≥ 2), and the method says likely infeasible, the verdict whose
+    certificate the native core checks."""
+    G = np.vstack([-np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 1.0]]), [[1.0, 1.0]]])
+    h = np.concatenate([svec(np.array([[0.0, 1.0], [1.0, 0.0]])), [3.0]])
+    code, x = solve(lib, [2, 1], G, h, np.array([1.0, 1.0]))
+    assert code == ipm.SOLVED
+    assert x == pytest.approx([1.0, 1.0], abs=1e-7)
+    h[-1] = 1.0
+    assert solve(lib, [2, 1], G, h, np.array([1.0, 1.0]))[0] == ipm.INFEASIBLE
+
+
+def test_the_papers_run_is_solved_by_the_method_itself_in_few_iterations(paper_run) -> None:
+    """Every LMI of the paper's run is solved by sdp_ipm.c itself, optimal, in 16 iterations at
+    the median and 22 at the most (measured; the bounds below leave one and two). The number of
+    iterations is the method's speed: a step to the boundary or a corrector that is wrong but
+    still converges shows here (measured with such mutants: medians of 23 to 27)."""
+    solutions = [sol for rec in paper_run.objects.controller.records for sol in rec.solutions]
+    assert len(solutions) > 250
+    assert {(sol.solver, sol.status) for sol in solutions} == {("sdp_ipm", "optimal")}
+    iterations = np.array([sol.iterations for sol in solutions])
+    assert np.median(iterations) <= 17 and iterations.max() <= 24, np.bincount(iterations)
 
 
 def test_a_point_that_is_not_finite_goes_to_clarabel(monkeypatch: pytest.MonkeyPatch) -> None:

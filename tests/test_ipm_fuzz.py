@@ -1,15 +1,19 @@
-"""The compiled interior-point method (fmu_controller/sdp_ipm.c) under AddressSanitizer and
-UBSan on seeded random SDPs: tests/fuzz/ipm_fuzz.c (its comment lists the four kinds of
-instance and the checks) is compiled with sdp_ipm.c into a temporary folder and run over a
-small fixed set of seeds. The long run is benchmarks/ipm_fuzz.sh."""
+"""The compiled interior-point method (fmu_controller/sdp_ipm.c) on seeded random SDPs:
+tests/fuzz/ipm_fuzz.c (its comment lists the four kinds of instance and the checks) is compiled
+with sdp_ipm.c into a temporary folder and run over a fixed set of seeds, as the FMUs compile it
+(fast: every claim checked, and how often the method solves what it should) and under
+AddressSanitizer and UBSan (slow). The long run is benchmarks/ipm_fuzz.sh."""
 
 from __future__ import annotations
 
+import re
 import shutil
 import subprocess
 from pathlib import Path
 
 import pytest
+
+from fmus.native.build import CFLAGS
 
 ROOT = Path(__file__).resolve().parent.parent
 FLAGS = ["-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", "-g", "-O1", "-fno-omit-frame-pointer",
@@ -28,10 +32,51 @@ def harness(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return exe
 
 
+@pytest.fixture(scope="module")
+def plain_harness(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The harness built as the native FMUs build sdp_ipm.c (fmus.native.build.CFLAGS)."""
+    gcc = shutil.which("gcc")
+    if gcc is None:
+        pytest.skip("no gcc")
+    exe = tmp_path_factory.mktemp("ipm_fuzz_plain") / "ipm_fuzz"
+    subprocess.run([gcc, *CFLAGS, "-Werror", str(ROOT / "tests" / "fuzz" / "ipm_fuzz.c"),
+                    str(ROOT / "fmu_controller" / "sdp_ipm.c"), "-lm", "-o", str(exe)],
+                   check=True, capture_output=True, text=True)
+    return exe
+
+
+def by_kind(stdout: str) -> dict[int, dict[str, int]]:
+    """{kind: {outcome: count}} of the harness's lines for the instances at the default limit."""
+    out = {}
+    for kind, rest in re.findall(r"^kind (\d) at the default limit: (.*)$", stdout, re.MULTILINE):
+        out[int(kind)] = {name: int(n) for name, n in (part.rsplit(" ", 1) for part in rest.split(", "))}
+    return out
+
+
 def run(exe: Path, first: int, count: int) -> subprocess.CompletedProcess[str]:
     env = {"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=0", "UBSAN_OPTIONS": "print_stacktrace=1"}
     return subprocess.run([str(exe), str(first), str(count)], capture_output=True, text=True, env=env,
                           timeout=120)
+
+
+def test_seeded_random_sdps_claims_and_what_is_solved(plain_harness: Path) -> None:
+    """3000 seeds (≈ 0.6 s): every claim of the method checked (the harness's checks, bad inputs
+    refused among them). At the default limit of 50 iterations, every strictly feasible,
+    bounded instance (kind 0) is solved, 566 of 566 here (in 20 000 seeds 3780 of 3781: seed
+    18528 ends in a numerical failure), and nearly every primal infeasible one (kind 1) is
+    called likely infeasible, the verdict whose certificate the native core checks: 548 of 559
+    here, the other 11 numerical failures. A method that still converges but loses its
+    accuracy or its regularisation fails here first (a wrong Sturm count in the step to the
+    boundary: 271 numerical failures of kind 0; δ added off the diagonal of ĜᵀĜ: 1; a wrong
+    second-order term of the corrector: 1)."""
+    out = run(plain_harness, 0, 3000)
+    assert out.returncode == 0, out.stdout[-2000:]
+    assert out.stdout.strip().endswith("0 failed checks"), out.stdout[-2000:]
+    kinds = by_kind(out.stdout)
+    feasible, infeasible = kinds[0], kinds[1]
+    assert sum(feasible.values()) > 500 and feasible["solved"] == sum(feasible.values()), feasible
+    assert infeasible["solved"] == 0, infeasible
+    assert infeasible["infeasible"] >= 0.95 * sum(infeasible.values()), infeasible
 
 
 @pytest.mark.slow  # the sanitised build takes ~10 s on a loaded 2-core machine

@@ -21,7 +21,9 @@
  * point that is finite, primal feasible (‖G x + s − h‖∞ small, s ∈ K by a Cholesky
  * factorisation of each block with a small shift), dual feasible (‖Gᵀz + c‖∞ small, z ∈ K),
  * with a duality gap |cᵀx + hᵀz| ≤ 1e-6 (1 + |cᵀx|), and for kind 0 an objective within the
- * weak-duality interval; kind 1 never "solved"; kind 3 always BAD_INPUT.
+ * weak-duality interval; kind 1 never "solved"; kind 3 always BAD_INPUT. The output ends with
+ * the outcomes of each kind among the instances at the default limit of 50 iterations (a
+ * quarter of kinds 0–2 get a limit of 0–7, for the limit's path), then the summary line.
  * Exit status 0 if every check held, 1 otherwise (the failing seed is printed); a sanitiser
  * error aborts the process.
  */
@@ -300,7 +302,7 @@ int main(int argc, char **argv) {
         return 2;
     }
     long first = strtol(argv[1], NULL, 10), count = strtol(argv[2], NULL, 10);
-    int failures = 0, codes[5] = {0, 0, 0, 0, 0};
+    int failures = 0, codes[5] = {0, 0, 0, 0, 0}, by_kind[4][5] = {{0}};
     for (long seed = first; seed < first + count; seed++) {
         Rng r = {(uint64_t)seed * 0x2545F4914F6CDD1DULL + 1};
         int kind = (int)(seed % 4);
@@ -311,11 +313,18 @@ int main(int argc, char **argv) {
         double *z = checked((size_t)I.m, sizeof(double)), info[6];
         int code = sdp_ipm_solve(I.n, I.m, I.nb, I.sizes, I.colptr, I.rowidx, I.val, I.h, I.c, I.settings,
                                  x, s, z, info);
-        if (code >= 0 && code <= BAD_INPUT) codes[code]++;
+        if (code >= 0 && code <= BAD_INPUT) {
+            codes[code]++;
+            if (I.settings[3] >= 50) by_kind[kind][code]++;
+        }
         failures += check(&I, kind, code, x, s, z, seed, what);
         free(x); free(s); free(z);
         free_instance(&I);
     }
+    for (int k = 0; k < 4; k++)
+        printf("kind %d at the default limit: solved %d, iteration limit %d, numerical %d, infeasible %d, "
+               "bad input %d\n", k,
+               by_kind[k][0], by_kind[k][1], by_kind[k][2], by_kind[k][3], by_kind[k][4]);
     printf("seeds %ld..%ld: solved %d, iteration limit %d, numerical %d, infeasible %d, bad input %d; "
            "%d failed checks\n", first, first + count - 1, codes[0], codes[1], codes[2], codes[3], codes[4],
            failures);
