@@ -20,29 +20,28 @@ FLAGS = ["-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", "-g", "-O1", "-
          "-fsanitize=address,undefined", "-fno-sanitize-recover=all"]
 
 
-@pytest.fixture(scope="module")
-def harness(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def build(tmp_path_factory: pytest.TempPathFactory, name: str, flags: list[str]) -> Path:
+    """tests/fuzz/ipm_fuzz.c and sdp_ipm.c compiled with gcc and ``flags`` into a new folder."""
     gcc = shutil.which("gcc")
     if gcc is None:
         pytest.skip("no gcc")
-    exe = tmp_path_factory.mktemp("ipm_fuzz") / "ipm_fuzz"
-    subprocess.run([gcc, *FLAGS, str(ROOT / "tests" / "fuzz" / "ipm_fuzz.c"),
+    exe = tmp_path_factory.mktemp(name) / "ipm_fuzz"
+    subprocess.run([gcc, *flags, str(ROOT / "tests" / "fuzz" / "ipm_fuzz.c"),
                     str(ROOT / "fmu_controller" / "sdp_ipm.c"), "-lm", "-o", str(exe)],
                    check=True, capture_output=True, text=True)
     return exe
+
+
+@pytest.fixture(scope="module")
+def harness(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The harness under AddressSanitizer and UBSan."""
+    return build(tmp_path_factory, "ipm_fuzz", FLAGS)
 
 
 @pytest.fixture(scope="module")
 def plain_harness(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The harness built as the native FMUs build sdp_ipm.c (fmus.native.build.CFLAGS)."""
-    gcc = shutil.which("gcc")
-    if gcc is None:
-        pytest.skip("no gcc")
-    exe = tmp_path_factory.mktemp("ipm_fuzz_plain") / "ipm_fuzz"
-    subprocess.run([gcc, *CFLAGS, "-Werror", str(ROOT / "tests" / "fuzz" / "ipm_fuzz.c"),
-                    str(ROOT / "fmu_controller" / "sdp_ipm.c"), "-lm", "-o", str(exe)],
-                   check=True, capture_output=True, text=True)
-    return exe
+    return build(tmp_path_factory, "ipm_fuzz_plain", [*CFLAGS, "-Werror"])
 
 
 def by_kind(stdout: str) -> dict[int, dict[str, int]]:
