@@ -429,11 +429,13 @@ def test_policies_equal_python_with_another_r_c(lib, policy: str) -> None:
 
 
 @pytest.mark.skipif(not POLICIES, reason="MHHinfConfig has no relaxation policies")
-def test_joint_policy_restarts_as_python_where_12e_admits_nothing(lib) -> None:
-    """step_disturbance under joint: at 11 instants (12e) fails at r_c and at the relaxed bound
-    (both certified infeasible in C), and the instant restarts without it, as in Python; torques
-    bitwise Python's (1 s). The joint policy's failed second solve is reached only here."""
-    before, after, rows = _compare(lib, "step_disturbance", relaxation="joint")
+@pytest.mark.parametrize("policy", ["joint", "least_r"])
+def test_policies_restart_as_python_where_12e_admits_nothing(lib, policy: str) -> None:
+    """step_disturbance: at 11 instants (12e) admits no point, under joint at r_c and at the
+    relaxed bound, under least_r at r_c and in the least-r problem (each certified infeasible in
+    C), and the instant restarts without it, as in Python; torques bitwise Python's (1 s and
+    5 s). The failed second solve of each policy is reached only here in the fast tests."""
+    before, after, rows = _compare(lib, "step_disturbance", **_policy(policy))
     verdicts = rows.pop()
     assert sum(bool(r[2].status & 32) for r in rows) == 11
     assert verdicts["infeasible"] == 22 and verdicts["none"] == 0

@@ -34,11 +34,14 @@ import cvxpy as cp
 import numpy as np
 import pytest
 
+from fmu_controller.base import Status
 from fmu_controller.config import MHHinfConfig
 from fmu_controller.lmi import LMIData, LMISolution, _svec_indices, unpack
+from fmu_controller.mh_hinf import MovingHorizonHinf
 from fmus.native.controller import binding
 from plant_models import RobotParameters
 from plant_models.timing import same_instant
+from references.flat import EightReference
 from tests.test_native_core import _core, _instance, _python_lmi, _random_setup
 
 #: The paper's first measurement (ξ_d(0) + [0, −1, π/10, 0.6, 0.4], rounded), held.
@@ -510,13 +513,18 @@ def test_the_check_agrees_with_python_on_either_side_of_every_boundary_it_meets(
     first refuses a point (bisection to a relative 1e-13 in the step), then a relative 1e-7 before and
     after it: the C check counts the same violations as HinfLMI.check_solution on both sides, so its
     eigenvalues are as good as LAPACK's where it matters, at a threshold. Under the default tuning
-    and a random one (r_c ≠ 1 among its parameters)."""
+    and a random one (r_c ≠ 1 among its parameters), and with an A whose first entry is not 0:
+    the check takes any A (as check_solution does), while A(t) of (8) has A[0, 0] = 0."""
     rng = np.random.default_rng(23)
     crossings: set[str] = set()
-    for cfg, robot in ((MHHinfConfig(), RobotParameters()), _random_setup(rng)):
+    default = (MHHinfConfig(), RobotParameters())
+    for (cfg, robot), a00 in ((default, None), (_random_setup(rng), None), (default, -0.5)):
         core, lmi = _core(lib, cfg, robot), _python_lmi(cfg, robot)
         data = _instance(rng, (True, True), dense=False)
-        data = LMIData(data.A, 0.3 * data.x_e, data.u_max + 1.0, 50.0, 40.0)
+        A = data.A.copy()
+        if a00 is not None:
+            A[0, 0] = a00
+        data = LMIData(A, 0.3 * data.x_e, data.u_max + 1.0, 50.0, 40.0)
         sol = lmi.solve(data)
         z0 = np.concatenate([sol.Q[np.triu_indices(5)], sol.Y.ravel(), [sol.g, sol.r]])
 
@@ -574,22 +582,82 @@ def test_each_measurement_that_is_not_finite_is_refused_by_name(lib, j: int, nam
     assert core.evaluate(0.0, XI0).solves >= 1  # the refusals left the core as it was
 
 
-def test_the_status_in_a_state_is_checked_and_restored(lib) -> None:
-    """Entry 42 of the state is the last sampling instant's status bits (0..63): any other value
-    is refused by name, and one that is taken is the one get_state gives back."""
+#: Entries of the core's state (mh_get_state) that set_state checks: index, the refusal's
+#: message, values refused, values taken.
+STATE_ENTRIES = [
+    (1, r"last_t must be a time or -inf", (math.nan, math.inf), (-math.inf, -5.0, 0.1)),
+    (41, r"eps must be finite and >= 0", (-1e-3, -math.inf, math.inf, math.nan), (0.0, 0.25)),
+    (42, r"sample_status must be an integer in 0\.\.63", (64.0, -1.0, 1.5, math.nan), (0.0, 1.0, 33.0, 63.0)),
+]
+
+
+@pytest.mark.parametrize(("j", "message", "refused", "taken"), STATE_ENTRIES, ids=["last_t", "eps", "status"])
+def test_an_entry_of_a_state_is_checked_and_restored(lib, j: int, message: str, refused: tuple,
+                                                     taken: tuple) -> None:
+    """The last instant's time (entry 1), its ε (41) and its status bits (42): a value out of its
+    range is refused by name, and one that is taken is the one get_state gives back."""
     core = _core(lib)
     core.evaluate(0.0, XI0)
     state = core.get_state()
-    for bad in (64.0, -1.0, 1.5, math.nan):
+    for bad in refused:
         spoiled = state.copy()
-        spoiled[42] = bad
-        with pytest.raises(binding.NativeError, match=r"sample_status must be an integer in 0\.\.63"):
+        spoiled[j] = bad
+        with pytest.raises(binding.NativeError, match=message) as err:
             core.set_state(spoiled)
-    for status in (0.0, 1.0, 33.0, 63.0):
-        taken = state.copy()
-        taken[42] = status
-        core.set_state(taken)
-        assert np.array_equal(core.get_state(), taken)
+        assert err.value.code == binding.MH_BAD_INPUT
+    for good in taken:
+        kept = state.copy()
+        kept[j] = good
+        core.set_state(kept)
+        assert np.array_equal(core.get_state(), kept)
+
+
+def _python_state(ctrl: MovingHorizonHinf) -> np.ndarray:
+    """MovingHorizonHinf.get_state in the core's layout (mh_get_state): k, last_t, K (10), P
+    set, P (25), p, p0, γ, ε, status."""
+    s = ctrl.get_state()
+    P = np.zeros((5, 5)) if s["P"] is None else np.asarray(s["P"])
+    return np.array([s["k"], s["last_t"], *np.ravel(s["K"]), float(s["P"] is not None), *P.ravel(),
+                     s["p"], s["p0"], s["gamma"], s["eps"], s["sample_status"]], dtype=float)
+
+
+def test_the_state_of_a_fresh_and_a_reset_core_is_pythons(lib) -> None:
+    """Before the first instant the state is MovingHorizonHinf's, entry by entry (p = p0 = 0,
+    γ NaN), and reset after an instant gives it back."""
+    cfg, robot = MHHinfConfig(), RobotParameters()
+    want = _python_state(MovingHorizonHinf(cfg, EightReference(robot), robot))
+    core = _core(lib, cfg, robot)
+    np.testing.assert_array_equal(core.get_state(), want)  # NaN where NaN
+    core.evaluate(0.0, XI0)
+    assert not np.array_equal(core.get_state(), want, equal_nan=True)
+    core.reset()
+    np.testing.assert_array_equal(core.get_state(), want)
+
+
+def test_u_max_exactly_at_its_floor_is_not_flagged(lib) -> None:
+    """(13) gives u_max = tau_max − max|u_d| over the instant's grid; below U_MAX_FLOOR (1e-3 N·m)
+    it is raised to the floor and flagged CHECK_FAILED, exactly at it not, in C as in
+    MovingHorizonHinf. tau_max is set so that one wheel's u_max is 1e-3 exactly, then one ulp
+    less (the default eight: max|u_d| = (0.003049, 0.003920) N·m on [0, Ts]); x_e = 0."""
+    robot, cfg0 = RobotParameters(), MHHinfConfig()
+    probe = _core(lib, cfg0, robot)
+    n, Ts = cfg0.umax_grid, cfg0.Ts
+    times = [i * (Ts / (n - 1)) if i < n - 1 else Ts for i in range(n)]  # mh_evaluate's grid
+    top = np.max([np.abs(probe.reference_at(t)[1]) for t in times], axis=0)
+    j = int(np.argmax(top))
+    tau = top[j] + 1e-3
+    while tau - top[j] < 1e-3:
+        tau = math.nextafter(tau, math.inf)
+    while tau - top[j] > 1e-3:
+        tau = math.nextafter(tau, -math.inf)
+    assert tau - top[j] == 1e-3 and tau - top[1 - j] > 1e-3
+    xi0 = probe.reference_at(0.0)[0]
+    for tau_max, flagged in ((tau, False), (math.nextafter(tau, -math.inf), True)):
+        cfg = MHHinfConfig(tau_max=tau_max)
+        python = MovingHorizonHinf(cfg, EightReference(robot), robot).evaluate(0.0, xi0)
+        native = _core(lib, cfg, robot).evaluate(0.0, xi0)
+        assert bool(python.status & Status.CHECK_FAILED) == flagged, (tau_max, python.status)
+        assert bool(native.status & Status.CHECK_FAILED) == flagged, (tau_max, native.status)
 
 
 def test_solve_instance_takes_the_four_forms_only(lib) -> None:
