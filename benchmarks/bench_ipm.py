@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import re
 import subprocess
 import sys
 import tempfile
@@ -69,6 +70,8 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--scenario", type=Path, default=ROOT / "scenarios" / "paper_fig4.toml")
     args = parser.parse_args()
+    if args.against_opt is not None and not re.fullmatch(r"-O[0-3sgz]?", args.against_opt):
+        parser.error(f"--against-opt: expected an optimisation level such as -O2, got {args.against_opt!r}")
     seen = record(args.scenario)
     with tempfile.TemporaryDirectory() as tmp:
         old_source = Path(tmp) / "old_sdp_ipm.c"

@@ -19,7 +19,7 @@ top-level initialisers and the sizes of declared arrays are left alone):
   2x (1.0 -> 2.0, 1e-9 -> 2e-09); ``return 0`` <-> ``return 1`` is among these.
 
 Each mutant is written into the copy and first compiled as tests compile it (binding.build's
-command: cc -std=c99 -O2 -fPIC -shared -Wall -Wextra -pedantic, the translation unit that
+command: cc -std=c99 -O3 -fPIC -shared -Wall -Wextra -pedantic, the translation unit that
 includes the file: mhhinf.c for the core's files and sdp_ipm.c); one that fails or warns (the
 project's builds refuse warnings) is "did not compile", and one whose library is byte for byte
 the unmutated one's is "same code" (equivalent by construction); neither is tested. Every other
@@ -80,7 +80,7 @@ IPM_SOURCE = "fmu_controller/sdp_ipm.c"
 IPM_EXTENSION = "fmu_controller/_sdp_ipm.abi3.so"
 #: appended to the file: aborts when the library is loaded, so the tests must fail
 CANARY = "\n__attribute__((constructor)) static void cmut_canary(void) { abort(); }\n"
-CFLAGS = ["-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-pedantic"]
+CFLAGS = ["-std=c99", "-O3", "-fPIC", "-shared", "-Wall", "-Wextra", "-pedantic"]  # binding.build's
 
 # ---- a small C lexer ---------------------------------------------------------------------------
 

@@ -204,7 +204,8 @@ def test_unsorted_rows_and_bad_settings_are_refused(lib) -> None:
 BAD_SETTINGS = [("tol_gap_abs", -1e-9), ("tol_gap_rel", -1e-9), ("tol_feas", -1e-9), ("max_iter", -1),
                 ("max_iter", 1001), ("step_fraction", 0.0), ("step_fraction", 1.0), ("step_fraction", 1.5),
                 ("regularization", -1e-9), ("tol_feas", float("nan")), ("regularization", float("inf"))]
-GOOD_SETTINGS = [("tol_gap_abs", 0.0), ("max_iter", 1000), ("step_fraction", 0.999), ("regularization", 0.0)]
+GOOD_SETTINGS = [("tol_gap_abs", 0.0), ("tol_feas", 0.0), ("max_iter", 1000), ("step_fraction", 0.999),
+                 ("regularization", 0.0)]
 
 
 @pytest.mark.parametrize(("field", "value", "taken"),
@@ -235,7 +236,7 @@ def test_either_gap_tolerance_alone_ends_the_solve(lib, tol_gap_abs: float, tol_
     settings = ipm.IPMSettings(tol_gap_abs=tol_gap_abs, tol_gap_rel=tol_gap_rel)
     code, x, _ = ipm.ConicIPM(lib, [6, 1], colptr, rows, np.array([1.0]), settings).solve(values, h)
     assert code == ipm.SOLVED
-    assert x[0] == pytest.approx(np.linalg.eigvalsh(M).max(), rel=1e-5)
+    assert x[0] == pytest.approx(np.linalg.eigvalsh(M).max(), abs=tol_gap_abs, rel=tol_gap_rel)
 
 
 def test_a_large_optimal_cost_is_no_sign_of_unboundedness(lib) -> None:
@@ -262,14 +263,15 @@ def test_a_rank_one_optimum_and_its_infeasible_twin(lib) -> None:
 
 def test_the_papers_run_is_solved_by_the_method_itself_in_few_iterations(paper_run) -> None:
     """Every LMI of the paper's run is solved by sdp_ipm.c itself, optimal, in 16 iterations at
-    the median and 22 at the most (measured; the bounds below leave one and two). The number of
-    iterations is the method's speed: a step to the boundary or a corrector that is wrong but
-    still converges shows here (measured with such mutants: medians of 23 to 27)."""
+    the median and 22 at the most (measured on x86-64, where long double has 64 bits; the bounds
+    leave room for another long double or libm). The number of iterations is the method's
+    speed: a step to the boundary or a corrector that is wrong but still converges shows here
+    (measured with such mutants: medians of 23 to 27)."""
     solutions = [sol for rec in paper_run.objects.controller.records for sol in rec.solutions]
     assert len(solutions) > 250
     assert {(sol.solver, sol.status) for sol in solutions} == {("sdp_ipm", "optimal")}
     iterations = np.array([sol.iterations for sol in solutions])
-    assert np.median(iterations) <= 17 and iterations.max() <= 24, np.bincount(iterations)
+    assert np.median(iterations) <= 19 and iterations.max() <= 30, np.bincount(iterations)
 
 
 def test_a_point_that_is_not_finite_goes_to_clarabel(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -20,14 +20,14 @@ FLAGS = ["-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", "-g", "-O1", "-
          "-fsanitize=address,undefined", "-fno-sanitize-recover=all"]
 
 
-def build(tmp_path_factory: pytest.TempPathFactory, name: str, flags: list[str]) -> Path:
-    """tests/fuzz/ipm_fuzz.c and sdp_ipm.c compiled with gcc and ``flags`` into a new folder."""
+def build(folder: Path, flags: list[str], solver: Path = ROOT / "fmu_controller" / "sdp_ipm.c") -> Path:
+    """tests/fuzz/ipm_fuzz.c and ``solver`` compiled with gcc and ``flags`` into ``folder``."""
     gcc = shutil.which("gcc")
     if gcc is None:
         pytest.skip("no gcc")
-    exe = tmp_path_factory.mktemp(name) / "ipm_fuzz"
-    subprocess.run([gcc, *flags, str(ROOT / "tests" / "fuzz" / "ipm_fuzz.c"),
-                    str(ROOT / "fmu_controller" / "sdp_ipm.c"), "-lm", "-o", str(exe)],
+    exe = folder / "ipm_fuzz"
+    harness = ROOT / "tests" / "fuzz" / "ipm_fuzz.c"
+    subprocess.run([gcc, *flags, str(harness), str(solver), "-lm", "-o", str(exe)],
                    check=True, capture_output=True, text=True)
     return exe
 
@@ -35,13 +35,13 @@ def build(tmp_path_factory: pytest.TempPathFactory, name: str, flags: list[str])
 @pytest.fixture(scope="module")
 def harness(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The harness under AddressSanitizer and UBSan."""
-    return build(tmp_path_factory, "ipm_fuzz", FLAGS)
+    return build(tmp_path_factory.mktemp("ipm_fuzz"), FLAGS)
 
 
 @pytest.fixture(scope="module")
 def plain_harness(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The harness built as the native FMUs build sdp_ipm.c (fmus.native.build.CFLAGS)."""
-    return build(tmp_path_factory, "ipm_fuzz_plain", [*CFLAGS, "-Werror"])
+    return build(tmp_path_factory.mktemp("ipm_fuzz_plain"), [*CFLAGS, "-Werror"])
 
 
 def by_kind(stdout: str) -> dict[int, dict[str, int]]:
@@ -70,7 +70,7 @@ def test_seeded_random_sdps_claims_and_what_is_solved(plain_harness: Path) -> No
     second-order term of the corrector: 1)."""
     out = run(plain_harness, 0, 3000)
     assert out.returncode == 0, out.stdout[-2000:]
-    assert out.stdout.strip().endswith("0 failed checks"), out.stdout[-2000:]
+    assert re.search(r"; 0 failed checks$", out.stdout.strip()), out.stdout[-2000:]
     kinds = by_kind(out.stdout)
     feasible, infeasible = kinds[0], kinds[1]
     assert sum(feasible.values()) > 500 and feasible["solved"] == sum(feasible.values()), feasible
@@ -90,7 +90,7 @@ def test_seeded_random_sdps_under_the_sanitisers(harness: Path) -> None:
     counts = dict(part.rsplit(" ", 1) for part in summary.split(": ", 1)[1].split("; ")[0].split(", "))
     for outcome in ("solved", "iteration limit", "infeasible", "bad input"):
         assert int(counts[outcome]) > 0, summary
-    assert summary.endswith("0 failed checks"), summary
+    assert re.search(r"; 0 failed checks$", summary), summary
 
 
 @pytest.mark.slow
@@ -102,8 +102,5 @@ def test_the_harness_catches_an_out_of_bounds_read(harness: Path, tmp_path: Path
     assert needle in src
     broken = tmp_path / "sdp_ipm_broken.c"
     broken.write_text(src.replace(needle, needle.replace("i < m", "i <= m"), 1))
-    exe = tmp_path / "broken"
-    subprocess.run(["gcc", *FLAGS, str(ROOT / "tests" / "fuzz" / "ipm_fuzz.c"), str(broken), "-lm", "-o",
-                    str(exe)], check=True, capture_output=True)
-    out = run(exe, 0, 5)
+    out = run(build(tmp_path, FLAGS, broken), 0, 5)
     assert out.returncode != 0 and "heap-buffer-overflow" in out.stderr

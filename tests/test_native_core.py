@@ -433,27 +433,24 @@ def test_policies_equal_python_with_another_r_c(lib, policy: str) -> None:
 def test_policies_restart_as_python_where_12e_admits_nothing(lib, policy: str) -> None:
     """step_disturbance: at 11 instants (12e) admits no point, under joint at r_c and at the
     relaxed bound, under least_r at r_c and in the least-r problem (each certified infeasible in
-    C), and the instant restarts without it, as in Python; torques bitwise Python's (1 s and
-    5 s). The failed second solve of each policy is reached only here in the fast tests."""
+    C, Python's Clarabel saying PrimalInfeasible), and the instant restarts without it, as in
+    Python; torques bitwise Python's (about 1 s each). The failed second solve of each policy is
+    reached only here."""
     before, after, rows = _compare(lib, "step_disturbance", **_policy(policy))
     verdicts = rows.pop()
     assert sum(bool(r[2].status & 32) for r in rows) == 11
-    assert verdicts["infeasible"] == 22 and verdicts["none"] == 0
+    assert verdicts["infeasible"] == 22 and verdicts["none"] == 0 and verdicts["checked_iterate"] == 0
     assert before == after == 0.0
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("scenario", ["fault_half_torque", "fault_heavy_robot", "step_disturbance"])
+@pytest.mark.slow  # step_disturbance: test_policies_restart_as_python_where_12e_admits_nothing
+@pytest.mark.parametrize("scenario", ["fault_half_torque", "fault_heavy_robot"])
 def test_fault_runs_equal_python(lib, scenario: str) -> None:
     before, after, rows = _compare(lib, scenario, **LEAST_R)
-    verdicts = rows.pop()
+    rows.pop()
     bits = {r[2].status for r in rows}
     assert any(s & 1 for s in bits) or any(s & 32 for s in bits), "relaxation or restart occurs"
     assert max(before, after) <= TAU_BOUND[scenario], (before, after)
-    if scenario == "step_disturbance":  # (12e) infeasible at 11 instants: restarts, decided in C by a
-        # verified certificate where Python's Clarabel says PrimalInfeasible (twice per instant)
-        assert sum(bool(s & 32) for s in (r[2].status for r in rows)) == 11
-        assert verdicts["infeasible"] == 22 and verdicts["checked_iterate"] == 0
 
 
 @pytest.mark.slow

@@ -18,7 +18,10 @@ tests (benchmarks/mutation_c.py; docs/control_quality.md):
 - the last two under AddressSanitizer and UBSan (slow);
 - the check agrees with Python's on either side of each threshold it meets (its eigenvalues);
 - performance weights all zero refused, each one alone taken; each measurement that is not
-  finite refused by its name.
+  finite refused by its name;
+- every entry of a state that set_state checks, refused out of its range by name and given back
+  as taken; a fresh and a reset core's state entry by entry Python's; u_max exactly at its floor
+  not flagged (one ulp below it, flagged).
 """
 
 from __future__ import annotations
@@ -520,6 +523,7 @@ def test_the_check_agrees_with_python_on_either_side_of_every_boundary_it_meets(
     default = (MHHinfConfig(), RobotParameters())
     for (cfg, robot), a00 in ((default, None), (_random_setup(rng), None), (default, -0.5)):
         core, lmi = _core(lib, cfg, robot), _python_lmi(cfg, robot)
+        here: set[str] = set()
         data = _instance(rng, (True, True), dense=False)
         A = data.A.copy()
         if a00 is not None:
@@ -553,7 +557,11 @@ def test_the_check_agrees_with_python_on_either_side_of_every_boundary_it_meets(
             assert python_bad(before) == [] and python_bad(after) != []
             assert c_count(before) == 0, python_bad(after)
             assert c_count(after) == len(python_bad(after)), python_bad(after)
-            crossings.update(b.split(" ")[0] for b in python_bad(after))
+            crossed = {b.split(" ")[0] for b in python_bad(after)}
+            crossings.update(crossed)
+            here.update(crossed)
+        if a00 is not None:  # the set-up's reason: (12b), whose check the first entry of A enters
+            assert "(12b)" in here, here
     assert {"(12b)", "(31a)", "(12d_1)", "(12d_2)", "r"} <= crossings, crossings
 
 
@@ -585,17 +593,24 @@ def test_each_measurement_that_is_not_finite_is_refused_by_name(lib, j: int, nam
 #: Entries of the core's state (mh_get_state) that set_state checks: index, the refusal's
 #: message, values refused, values taken.
 STATE_ENTRIES = [
+    (0, r"k must be a non-negative integer", (-1.0, 1.5, math.nan, math.inf, 2147483647.0), (0.0, 7.0)),
     (1, r"last_t must be a time or -inf", (math.nan, math.inf), (-math.inf, -5.0, 0.1)),
+    (2, r"K, P, p and p0 must be finite", (math.nan, math.inf), (0.0, -3.5)),  # K's first entry
+    (12, r"has_P must be 0 or 1", (0.5, 2.0, math.nan), (0.0, 1.0)),
+    (37, r"K, P, p and p0 must be finite", (math.nan, -math.inf), (0.0, 2.0)),  # P's last entry
+    (39, r"K, P, p and p0 must be finite", (math.nan, math.inf), (0.0, 1.25)),  # p0
     (41, r"eps must be finite and >= 0", (-1e-3, -math.inf, math.inf, math.nan), (0.0, 0.25)),
     (42, r"sample_status must be an integer in 0\.\.63", (64.0, -1.0, 1.5, math.nan), (0.0, 1.0, 33.0, 63.0)),
 ]
 
 
-@pytest.mark.parametrize(("j", "message", "refused", "taken"), STATE_ENTRIES, ids=["last_t", "eps", "status"])
+@pytest.mark.parametrize(("j", "message", "refused", "taken"), STATE_ENTRIES,
+                         ids=["k", "last_t", "K", "has_P", "P", "p0", "eps", "status"])
 def test_an_entry_of_a_state_is_checked_and_restored(lib, j: int, message: str, refused: tuple,
                                                      taken: tuple) -> None:
-    """The last instant's time (entry 1), its ε (41) and its status bits (42): a value out of its
-    range is refused by name, and one that is taken is the one get_state gives back."""
+    """Each checked entry of the state (mh_set_state: k, last_t, K, has_P, P, p, p0, ε, the status
+    bits): a value out of its range is refused by name, and one that is taken is the one
+    get_state gives back."""
     core = _core(lib)
     core.evaluate(0.0, XI0)
     state = core.get_state()

@@ -538,3 +538,15 @@ def test_a_failing_fmu_stops_the_run_and_leaves_the_rows_so_far(
     assert metrics["rows"] == n
     assert "FailAt: step at t = 1 s refused (t_fail = 1 s)" in metrics["error"]
     assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "results.csv"]
+
+
+def test_the_wiring_check_imports_no_solver() -> None:
+    """Reading the built-in FMU classes' variables, which every scenario's check does (a native
+    run's too), imports neither scipy nor Clarabel nor the controller: fmus/mhhinf.py imports its
+    solver only when it makes its controller."""
+    code = ("import sys; from cosim.scenario.wiring import builtin_variables; "
+            "v = builtin_variables('mh_hinf')['controller']; assert 'tau1' in v and 'relaxation' in v; "
+            "print(sorted(m for m in ('scipy', 'clarabel', 'fmu_controller.lmi', 'fmu_controller.mh_hinf') "
+            "if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
+    assert out.stdout.strip() == "[]"
