@@ -44,12 +44,15 @@ def plain_harness(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return build(tmp_path_factory.mktemp("ipm_fuzz_plain"), [*CFLAGS, "-Werror"])
 
 
+def outcomes(text: str) -> dict[str, int]:
+    """{outcome: count} of the harness's "solved 5, iteration limit 2, …"."""
+    return {name: int(n) for name, n in (part.rsplit(" ", 1) for part in text.split(", "))}
+
+
 def by_kind(stdout: str) -> dict[int, dict[str, int]]:
     """{kind: {outcome: count}} of the harness's lines for the instances at the default limit."""
-    out = {}
-    for kind, rest in re.findall(r"^kind (\d) at the default limit: (.*)$", stdout, re.MULTILINE):
-        out[int(kind)] = {name: int(n) for name, n in (part.rsplit(" ", 1) for part in rest.split(", "))}
-    return out
+    found = re.findall(r"^kind (\d) at the default limit: (.*)$", stdout, re.MULTILINE)
+    return {int(kind): outcomes(rest) for kind, rest in found}
 
 
 def run(exe: Path, first: int, count: int) -> subprocess.CompletedProcess[str]:
@@ -87,9 +90,9 @@ def test_seeded_random_sdps_under_the_sanitisers(harness: Path) -> None:
     assert out.returncode == 0, out.stdout + out.stderr
     assert "ERROR: AddressSanitizer" not in out.stderr and "runtime error" not in out.stderr
     summary = out.stdout.strip().splitlines()[-1]
-    counts = dict(part.rsplit(" ", 1) for part in summary.split(": ", 1)[1].split("; ")[0].split(", "))
+    counts = outcomes(summary.split(": ", 1)[1].split("; ")[0])
     for outcome in ("solved", "iteration limit", "infeasible", "bad input"):
-        assert int(counts[outcome]) > 0, summary
+        assert counts[outcome] > 0, summary
     assert re.search(r"; 0 failed checks$", summary), summary
 
 

@@ -655,10 +655,8 @@ def test_u_max_exactly_at_its_floor_is_not_flagged(lib) -> None:
     MovingHorizonHinf. tau_max is set so that one wheel's u_max is 1e-3 exactly, then one ulp
     less (the default eight: max|u_d| = (0.003049, 0.003920) N·m on [0, Ts]); x_e = 0."""
     robot, cfg0 = RobotParameters(), MHHinfConfig()
-    probe = _core(lib, cfg0, robot)
-    n, Ts = cfg0.umax_grid, cfg0.Ts
-    times = [i * (Ts / (n - 1)) if i < n - 1 else Ts for i in range(n)]  # mh_evaluate's grid
-    top = np.max([np.abs(probe.reference_at(t)[1]) for t in times], axis=0)
+    grid = EightReference(robot).sample(np.linspace(0.0, cfg0.Ts, cfg0.umax_grid))  # as _interval(0)
+    top = np.abs(grid.u_d).max(axis=0)
     j = int(np.argmax(top))
     tau = top[j] + 1e-3
     while tau - top[j] < 1e-3:
@@ -666,7 +664,7 @@ def test_u_max_exactly_at_its_floor_is_not_flagged(lib) -> None:
     while tau - top[j] > 1e-3:
         tau = math.nextafter(tau, -math.inf)
     assert tau - top[j] == 1e-3 and tau - top[1 - j] > 1e-3
-    xi0 = probe.reference_at(0.0)[0]
+    xi0 = grid.xi_d[0]
     for tau_max, flagged in ((tau, False), (math.nextafter(tau, -math.inf), True)):
         cfg = MHHinfConfig(tau_max=tau_max)
         python = MovingHorizonHinf(cfg, EightReference(robot), robot).evaluate(0.0, xi0)
